@@ -1,0 +1,490 @@
+"""Profiles: typed, strictly validated YAML that selects and parameterises every stage.
+
+A profile has the sections ``camera, perception, mapping, planner, robot, safety, run`` plus ``name``,
+``description`` and ``extends``. Loading is strict: an unknown key is a :class:`ConfigError` naming its dotted path
+and the nearest valid key; a wrong type or an out-of-range value names the key and what is allowed.
+``extends: NAME`` starts from another profile; ``--set a.b.c=VALUE`` overrides (VALUE parsed as YAML).
+
+Every field may carry limits in its metadata: ``lo``/``hi`` (inclusive), ``gt`` (exclusive lower bound).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import os
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Union
+
+import yaml
+
+from follow.errors import ConfigError
+
+SECTIONS = ("camera", "perception", "mapping", "planner", "robot", "safety", "run")
+
+
+def limits(lo: float | None = None, hi: float | None = None, *, gt: float | None = None, unit: str = "") -> dict[str, Any]:
+    """Field metadata: inclusive range ``[lo, hi]`` and/or an exclusive lower bound ``gt``."""
+    return {"lo": lo, "hi": hi, "gt": gt, "unit": unit}
+
+
+def _f(default: Any, lo: float | None = None, hi: float | None = None, *, gt: float | None = None, unit: str = "") -> Any:
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: default, metadata=limits(lo, hi, gt=gt, unit=unit))
+    return field(default=default, metadata=limits(lo, hi, gt=gt, unit=unit))
+
+
+Vec3 = tuple[float, float, float]
+Vec6 = tuple[float, float, float, float, float, float]
+Mat3 = tuple[Vec3, Vec3, Vec3]
+Mat4 = tuple[tuple[float, float, float, float], tuple[float, float, float, float], tuple[float, float, float, float], tuple[float, float, float, float]]
+
+
+# ---------------------------------------------------------------- camera
+@dataclass(frozen=True)
+class CameraConfig:
+    """Where frames come from.
+
+    ``synthetic`` renders a Kinect v2 scene with a scripted fingertip; ``mcap`` plays a recording (``path``);
+    ``kinect2`` / ``realsense`` are live devices.
+    """
+
+    type: Literal["synthetic", "mcap", "kinect2", "realsense"] = "synthetic"
+    scenario: Literal["thesis-xyz", "lissajous", "steps", "still"] = "thesis-xyz"
+    duration_s: float | None = _f(None, gt=0.0, hi=3600.0, unit="s")
+    fps_hz: float = _f(30.0, gt=0.0, hi=120.0, unit="Hz")
+    seed: int = _f(0, 0, 2**31 - 1)
+    noise_scale: float = _f(1.0, 0.0, 10.0)
+    path: str | None = None
+    depth_topic: str | None = None
+    serial: str | None = None
+    pipeline: Literal["cpu", "opengl", "opencl", "cuda"] = "cpu"
+    depth_topic_name: str = "/kinect2/sd/image_depth_rect"
+    info_topic_name: str = "/kinect2/sd/camera_info"
+
+
+# ---------------------------------------------------------------- perception
+@dataclass(frozen=True)
+class CropConfig:
+    """Depth limits (kinect2_bridge's min_depth / max_depth), metres along the optical axis."""
+
+    enabled: bool = True
+    min_depth_m: float = _f(0.5, 0.0, 20.0, unit="m")
+    max_depth_m: float = _f(1.85, gt=0.0, hi=20.0, unit="m")
+
+
+@dataclass(frozen=True)
+class VoxelConfig:
+    """PCL VoxelGrid: one centroid per occupied cube of side ``leaf_m``."""
+
+    enabled: bool = False
+    leaf_m: float = _f(0.01, 0.0005, 1.0, unit="m")
+
+
+@dataclass(frozen=True)
+class RorConfig:
+    """PCL RadiusOutlierRemoval: keep points with at least ``min_neighbors`` others within ``radius_m``."""
+
+    enabled: bool = False
+    radius_m: float = _f(0.02, gt=0.0, hi=2.0, unit="m")
+    min_neighbors: int = _f(14, 1, 10000)
+
+
+@dataclass(frozen=True)
+class SorConfig:
+    """PCL StatisticalOutlierRemoval: meanK = ``k``, stddev multiplier = ``std_mul``."""
+
+    enabled: bool = False
+    k: int = _f(25, 1, 1000)
+    std_mul: float = _f(1.0, 0.0, 100.0)
+
+
+@dataclass(frozen=True)
+class NearestConfig:
+    """How the target is chosen from the filtered cloud.
+
+    ``raw``: the point nearest the camera (Euclidean distance, as the thesis). ``robust``: the nearest surface point
+    with at least ``min_support`` valid points within ``support_radius_m``, refined over ``refine_radius_m``.
+    """
+
+    method: Literal["raw", "robust"] = "raw"
+    support_radius_m: float = _f(0.015, gt=0.0, hi=0.5, unit="m")
+    min_support: int = _f(30, 1, 100000)
+    refine_radius_m: float = _f(0.008, 0.0, 0.5, unit="m")
+    min_confidence: float = _f(0.0, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """Cloud filters and target choice. ``exact`` follows PCL's semantics; ``fast`` works on the organized image."""
+
+    backend: Literal["exact", "fast"] = "exact"
+    crop: CropConfig = field(default_factory=CropConfig)
+    voxel: VoxelConfig = field(default_factory=VoxelConfig)
+    ror: RorConfig = field(default_factory=RorConfig)
+    sor: SorConfig = field(default_factory=SorConfig)
+    nearest: NearestConfig = field(default_factory=NearestConfig)
+
+
+# ---------------------------------------------------------------- mapping
+@dataclass(frozen=True)
+class SmoothingConfig:
+    """Target smoothing before planning: none, One Euro (Casiez 2012) or a constant-velocity Kalman filter."""
+
+    type: Literal["none", "one_euro", "kalman"] = "none"
+    min_cutoff_hz: float = _f(1.0, gt=0.0, hi=100.0, unit="Hz")
+    beta: float = _f(0.0, 0.0, 1000.0)
+    d_cutoff_hz: float = _f(1.0, gt=0.0, hi=100.0, unit="Hz")
+    process_accel_m_s2: float = _f(2.0, gt=0.0, hi=1000.0, unit="m/s²")
+    measurement_noise_m: float = _f(0.002, gt=0.0, hi=1.0, unit="m")
+    predict_s: float = _f(0.0, 0.0, 1.0, unit="s")
+
+
+@dataclass(frozen=True)
+class MappingConfig:
+    """Camera → robot: the goal is the start TCP plus ``axis_map`` · (target − first target).
+
+    ``extrinsic`` (4×4 T_base_camera), when given, replaces ``axis_map`` by its rotation (``mode: relative``) or maps
+    the target point itself (``mode: absolute``). ``deadband_m``: a new goal only when the target moved this far.
+    """
+
+    axis_map: Mat3 = ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0))
+    extrinsic: Mat4 | None = None
+    mode: Literal["relative", "absolute"] = "relative"
+    scale: float = _f(1.0, gt=0.0, hi=10.0)
+    deadband_m: float = _f(0.01, 0.0, 0.5, unit="m")
+    smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
+
+
+# ---------------------------------------------------------------- planner
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Goal → joint setpoints every control cycle.
+
+    ``direct``: IK of the goal (nearest branch) as the setpoint. ``cartesian``: MoveIt computeCartesianPath
+    semantics (``eef_step_m``, ``jump_threshold``). ``timeparam``: the same path time-parameterised (toppra).
+    ``servo``: online jerk-limited tracking (ruckig).
+    """
+
+    type: Literal["direct", "cartesian", "timeparam", "servo"] = "direct"
+    eef_step_m: float = _f(0.01, gt=0.0, hi=0.5, unit="m")
+    jump_threshold: float = _f(1.7, 0.0, 100.0)
+    velocity_scaling: float = _f(1.0, gt=0.0, hi=1.0)
+    acceleration_scaling: float = _f(1.0, gt=0.0, hi=1.0)
+    max_jerk_rad_s3: float = _f(100.0, gt=0.0, hi=100000.0, unit="rad/s³")
+
+
+# ---------------------------------------------------------------- robot
+@dataclass(frozen=True)
+class RobotConfig:
+    """The arm: model (DH table), backend, start joints and servoJ behaviour."""
+
+    type: Literal["sim", "rtde"] = "sim"
+    model: Literal["UR3", "UR5", "UR10", "UR3e", "UR5e", "UR10e"] = "UR5"
+    host: str | None = None
+    control_period_s: float = _f(0.002, 0.001, 0.05, unit="s")
+    q_start_deg: Vec6 = (30.0, -90.0, 90.0, -90.0, -90.0, 0.0)
+    max_joint_speed_rad_s: float = _f(math.pi, gt=0.0, hi=2 * math.pi, unit="rad/s")
+    max_joint_accel_rad_s2: float = _f(15.0, gt=0.0, hi=100.0, unit="rad/s²")
+    servoj_lookahead_s: float = _f(0.1, 0.03, 0.2, unit="s")
+    servoj_gain: float = _f(300.0, 100.0, 2000.0)
+    sim_latency_s: float = _f(0.0, 0.0, 0.5, unit="s")
+
+
+# ---------------------------------------------------------------- safety
+@dataclass(frozen=True)
+class SafetyConfig:
+    """The envelope every command passes, whatever the planner."""
+
+    workspace_min_m: Vec3 = (-0.8, -0.8, 0.05)
+    workspace_max_m: Vec3 = (0.8, 0.8, 1.0)
+    max_tcp_speed_m_s: float = _f(0.25, gt=0.0, hi=1.0, unit="m/s")
+    joint_limit_margin_rad: float = _f(0.05, 0.0, 1.0, unit="rad")
+    joint_velocity_fraction: float = _f(0.95, gt=0.0, hi=1.0)
+    joint_accel_fraction: float = _f(0.95, gt=0.0, hi=1.0)
+    singularity_slow_from: float = _f(17.0, gt=1.0, hi=1e6)
+    singularity_halt_at: float = _f(30.0, gt=1.0, hi=1e6)
+    stale_target_s: float = _f(0.1, gt=0.0, hi=10.0, unit="s")
+
+
+# ---------------------------------------------------------------- run
+@dataclass(frozen=True)
+class RunConfig:
+    """Pacing: ``rate`` 0 plays as fast as possible (simulated time follows the recording), 1.0 real time."""
+
+    rate: float = _f(0.0, 0.0, 100.0)
+    max_frames: int | None = _f(None, 1, 10**9)
+    log_every_cycle: bool = True
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A whole, resolved profile."""
+
+    name: str = "default"
+    description: str = ""
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    mapping: MappingConfig = field(default_factory=MappingConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (lists for tuples), suitable for YAML/JSON."""
+        return _plain(dataclasses.asdict(self))
+
+    def to_yaml(self) -> str:
+        """The resolved profile as YAML text (what recordings and runs store)."""
+        return yaml.safe_dump(self.to_dict(), sort_keys=False)
+
+    def replace(self, **changes: Any) -> Profile:
+        """A copy with whole sections replaced."""
+        return dataclasses.replace(self, **changes)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+# ---------------------------------------------------------------- strict building
+def _describe(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if origin in (Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return " or ".join(_describe(a) for a in args) + " or null"
+    if origin is tuple:
+        args = typing.get_args(tp)
+        return f"a list of {len(args)} × {_describe(args[0])}"
+    if dataclasses.is_dataclass(tp):
+        return "a mapping"
+    return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(tp, str(tp))
+
+
+def _convert(tp: Any, value: Any, path: str, meta: dict[str, Any]) -> Any:
+    origin = typing.get_origin(tp)
+    if origin in (Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _convert(inner[0], value, path, meta)
+    if origin is Literal:
+        allowed = typing.get_args(tp)
+        if value not in allowed:
+            near = difflib.get_close_matches(str(value), [str(a) for a in allowed], n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise ConfigError(f"{path}: {value!r} is not allowed{hint}", f"use one of {', '.join(map(repr, allowed))}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)) or len(value) != len(args):
+            raise ConfigError(f"{path}: expected {_describe(tp)}, got {value!r}", "fix the value in the profile or --set")
+        return tuple(_convert(a, v, f"{path}[{i}]", meta) for i, (a, v) in enumerate(zip(args, value, strict=True)))
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path}: expected a mapping of keys, got {value!r}", "write the section as key: value lines")
+        return build(typing.cast(type, tp), value, path)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path}: expected true or false, got {value!r}", "write true or false")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{path}: expected an integer, got {value!r}", _range_text(meta) or "write a whole number")
+        _check_range(value, path, meta)
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{path}: expected a number, got {value!r}", _range_text(meta) or "write a number")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"{path}: {value!r} is not a finite number", _range_text(meta) or "write a finite number")
+        _check_range(float(value), path, meta)
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}: expected a string, got {value!r}", "quote the value")
+        return value
+    raise ConfigError(f"{path}: unsupported value {value!r}", "check the profile against `follow profiles show`")
+
+
+def _range_text(meta: dict[str, Any]) -> str:
+    lo, hi, gt, unit = meta.get("lo"), meta.get("hi"), meta.get("gt"), meta.get("unit", "")
+    parts = []
+    if gt is not None:
+        parts.append(f"> {gt:g}")
+    if lo is not None:
+        parts.append(f">= {lo:g}")
+    if hi is not None:
+        parts.append(f"<= {hi:g}")
+    if not parts:
+        return ""
+    return "allowed: " + " and ".join(parts) + (f" {unit}" if unit else "")
+
+
+def _check_range(value: float, path: str, meta: dict[str, Any]) -> None:
+    lo, hi, gt = meta.get("lo"), meta.get("hi"), meta.get("gt")
+    bad = (lo is not None and value < lo) or (hi is not None and value > hi) or (gt is not None and value <= gt)
+    if bad:
+        raise ConfigError(f"{path}: {value!r} is out of range", _range_text(meta))
+
+
+def build(cls: type, data: dict[str, Any], path: str = "") -> Any:
+    """Build dataclass ``cls`` from ``data`` strictly (unknown keys, types and ranges checked)."""
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        dotted = f"{path}.{key}" if path else str(key)
+        if key not in fields:
+            near = difflib.get_close_matches(str(key), list(fields), n=1, cutoff=0.5)
+            hint = f"did you mean {'.'.join(filter(None, [path, near[0]]))!r}?" if near else ""
+            raise ConfigError(f"unknown profile key {dotted!r}", hint or f"valid keys here: {', '.join(fields)}")
+        kwargs[key] = _convert(hints[key], value, dotted, dict(fields[key].metadata))
+    obj = cls(**kwargs)
+    _cross_check(obj, path)
+    return obj
+
+
+def _cross_check(obj: Any, path: str) -> None:
+    """Constraints between fields of one section."""
+    if isinstance(obj, CropConfig) and obj.min_depth_m >= obj.max_depth_m:
+        raise ConfigError(f"{path}.min_depth_m ({obj.min_depth_m}) must be below {path}.max_depth_m ({obj.max_depth_m})",
+                          "lower min_depth_m or raise max_depth_m")
+    if isinstance(obj, SafetyConfig):
+        if obj.singularity_slow_from >= obj.singularity_halt_at:
+            raise ConfigError(f"{path}.singularity_slow_from must be below {path}.singularity_halt_at",
+                              "e.g. 17 and 30 as MoveIt Servo")
+        if any(lo >= hi for lo, hi in zip(obj.workspace_min_m, obj.workspace_max_m, strict=True)):
+            raise ConfigError(f"{path}.workspace_min_m must be below workspace_max_m on every axis",
+                              "fix the workspace box")
+
+
+# ---------------------------------------------------------------- loading
+def profile_dirs() -> list[Path]:
+    """Where profiles are looked up by name: $FOLLOW_PROFILE_PATH (os.pathsep separated), ./profiles, the shipped ones."""
+    dirs = [Path(p) for p in os.environ.get("FOLLOW_PROFILE_PATH", "").split(os.pathsep) if p]
+    dirs += [Path.cwd() / "profiles", Path(__file__).resolve().parent.parent / "profiles"]
+    seen: list[Path] = []
+    for d in dirs:
+        if d.is_dir() and d.resolve() not in [s.resolve() for s in seen]:
+            seen.append(d)
+    return seen
+
+
+def list_profiles() -> dict[str, Path]:
+    """Shipped and local profiles by name (first directory wins)."""
+    found: dict[str, Path] = {}
+    for d in profile_dirs():
+        for p in sorted(d.glob("*.yaml")):
+            found.setdefault(p.stem, p)
+    return found
+
+
+def _find(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        if not p.is_file():
+            raise ConfigError(f"profile file {name_or_path!r} does not exist", "give a path to a YAML file or a profile name")
+        return p
+    known = list_profiles()
+    if name_or_path in known:
+        return known[name_or_path]
+    near = difflib.get_close_matches(name_or_path, list(known), n=1)
+    hint = f"did you mean {near[0]!r}? " if near else ""
+    raise ConfigError(f"no profile named {name_or_path!r}", f"{hint}`follow profiles list` shows them: {', '.join(known)}")
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}{where}: not valid YAML ({getattr(exc, 'problem', exc)})", "fix the syntax") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read profile {path}: {exc}", "check the path and permissions") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a profile must be a mapping of sections", "see `follow profiles show robust`")
+    return data
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _raw(name_or_path: str, chain: tuple[str, ...] = ()) -> dict[str, Any]:
+    path = _find(name_or_path)
+    key = str(path.resolve())
+    if key in chain:
+        raise ConfigError(f"profile {path}: 'extends' loops back to itself", "remove the cycle")
+    data = _read_yaml(path)
+    data.setdefault("name", path.stem)
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str):
+        raise ConfigError(f"{path}: extends must be a profile name, got {parent!r}", "write extends: NAME")
+    base = _raw(parent if not (path.parent / f"{parent}.yaml").is_file() else str(path.parent / f"{parent}.yaml"),
+                (*chain, key))
+    base.pop("description", None)
+    return _merge(base, data)
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """Parse ``a.b.c=VALUE`` into its key path and YAML value."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected KEY=VALUE", "e.g. --set perception.sor.k=30")
+    key, _, raw = text.partition("=")
+    parts = [p for p in key.strip().split(".") if p]
+    if not parts:
+        raise ConfigError(f"--set {text!r}: empty key", "e.g. --set perception.sor.k=30")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError:
+        value = raw
+    return parts, value
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``--set`` overrides to raw profile data (validation happens when building)."""
+    out = _merge({}, data)
+    for text in overrides:
+        parts, value = parse_override(text)
+        node = out
+        for p in parts[:-1]:
+            child = node.get(p)
+            if not isinstance(child, dict):
+                child = {}
+                node[p] = child
+            node = child
+        node[parts[-1]] = value
+    return out
+
+
+def profile_from_dict(data: dict[str, Any], overrides: list[str] | None = None) -> Profile:
+    """Build a profile from plain data (e.g. the copy stored in a recording), then apply overrides."""
+    data = apply_overrides(data, overrides or [])
+    data.pop("extends", None)
+    return typing.cast(Profile, build(Profile, data))
+
+
+def load_profile(name_or_path: str = "robust", overrides: list[str] | None = None) -> Profile:
+    """Load a profile by name or path, resolve ``extends``, apply ``--set`` overrides, validate strictly."""
+    return profile_from_dict(_raw(name_or_path), overrides)

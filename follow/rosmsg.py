@@ -1,0 +1,165 @@
+"""ROS 2 message construction and (de)serialisation, via rosbags' typestore (ROS 2 Humble definitions).
+
+Only plain data crosses this module: numpy arrays, floats (seconds, metres), strings.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from follow.frames import CameraInfo, DepthFrame, FloatArray
+
+IMAGE = "sensor_msgs/msg/Image"
+CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+POINT_STAMPED = "geometry_msgs/msg/PointStamped"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+DIAGNOSTIC_STATUS = "diagnostic_msgs/msg/DiagnosticStatus"
+POINT_CLOUD2 = "sensor_msgs/msg/PointCloud2"
+
+UR_JOINT_NAMES = (
+    "shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint",
+)
+
+
+@functools.cache
+def typestore() -> Any:
+    """The shared rosbags typestore for ROS 2 Humble message types."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_HUMBLE)
+
+
+@functools.cache
+def msgdef(typename: str) -> str:
+    """The ros2msg schema text of ``typename`` with its dependencies, as MCAP's ros2msg encoding expects."""
+    text, _ = typestore().generate_msgdef(typename, ros_version=2)
+    return str(text)
+
+
+def serialize(msg: Any, typename: str) -> bytes:
+    """CDR bytes of a message object."""
+    return bytes(typestore().serialize_cdr(msg, typename))
+
+
+def deserialize(data: bytes | memoryview, typename: str) -> Any:
+    """A message object from CDR bytes."""
+    return typestore().deserialize_cdr(data, typename)
+
+
+def _header(stamp_s: float, frame_id: str) -> Any:
+    t = typestore().types
+    ns = round(stamp_s * 1e9)
+    return t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000,
+                                                                          nanosec=ns % 1_000_000_000),
+                                    frame_id=frame_id)
+
+
+def stamp_of(msg: Any) -> float:
+    """Header stamp of a message in seconds."""
+    return float(msg.header.stamp.sec) + float(msg.header.stamp.nanosec) * 1e-9
+
+
+def image_msg(frame: DepthFrame) -> Any:
+    """sensor_msgs/Image: ``16UC1`` millimetres for integer depth, ``32FC1`` metres for float depth."""
+    t = typestore().types
+    if frame.depth.dtype == np.uint16:
+        if abs(frame.depth_unit_m - 0.001) > 1e-12:
+            depth = np.clip(np.rint(frame.depth.astype(np.float64) * frame.depth_unit_m * 1000.0), 0, 65535)
+            data = depth.astype("<u2")
+        else:
+            data = frame.depth.astype("<u2", copy=False)
+        encoding, bpp = "16UC1", 2
+    else:
+        data = (frame.depth.astype(np.float32) * np.float32(frame.depth_unit_m)).astype("<f4")
+        encoding, bpp = "32FC1", 4
+    h, w = data.shape
+    return t[IMAGE](header=_header(frame.stamp_s, frame.info.frame_id), height=h, width=w, encoding=encoding,
+                    is_bigendian=0, step=w * bpp, data=np.ascontiguousarray(data).view(np.uint8).reshape(-1))
+
+
+def camera_info_msg(info: CameraInfo, stamp_s: float) -> Any:
+    """sensor_msgs/CameraInfo for a rectified depth image (identity R, P = [K | 0])."""
+    t = typestore().types
+    k = info.K
+    p = np.zeros((3, 4))
+    p[:, :3] = k
+    roi = t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+    return t[CAMERA_INFO](header=_header(stamp_s, info.frame_id), height=info.height, width=info.width,
+                          distortion_model=info.distortion_model, d=np.array(info.distortion, dtype=np.float64),
+                          k=k.reshape(-1), r=np.eye(3).reshape(-1), p=p.reshape(-1), binning_x=0, binning_y=0,
+                          roi=roi)
+
+
+def point_msg(stamp_s: float, p_m: FloatArray, frame_id: str) -> Any:
+    """geometry_msgs/PointStamped (metres)."""
+    t = typestore().types
+    return t[POINT_STAMPED](header=_header(stamp_s, frame_id),
+                            point=t["geometry_msgs/msg/Point"](x=float(p_m[0]), y=float(p_m[1]), z=float(p_m[2])))
+
+
+def pose_msg(stamp_s: float, T: FloatArray, frame_id: str) -> Any:
+    """geometry_msgs/PoseStamped from a 4×4 transform (metres, unit quaternion)."""
+    t = typestore().types
+    qx, qy, qz, qw = Rotation.from_matrix(np.asarray(T)[:3, :3]).as_quat()
+    pose = t["geometry_msgs/msg/Pose"](
+        position=t["geometry_msgs/msg/Point"](x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
+        orientation=t["geometry_msgs/msg/Quaternion"](x=float(qx), y=float(qy), z=float(qz), w=float(qw)))
+    return t[POSE_STAMPED](header=_header(stamp_s, frame_id), pose=pose)
+
+
+def joint_state_msg(stamp_s: float, q_rad: FloatArray, qd_rad_s: FloatArray | None = None,
+                    names: tuple[str, ...] = UR_JOINT_NAMES) -> Any:
+    """sensor_msgs/JointState (rad, rad/s)."""
+    t = typestore().types
+    vel = np.asarray(qd_rad_s, dtype=np.float64) if qd_rad_s is not None else np.zeros(0)
+    return t[JOINT_STATE](header=_header(stamp_s, "base"), name=list(names), position=np.asarray(q_rad, np.float64),
+                          velocity=vel, effort=np.zeros(0))
+
+
+def diagnostic_msg(name: str, message: str, values: dict[str, str], level: int = 0) -> Any:
+    """diagnostic_msgs/DiagnosticStatus (level 0 OK, 1 WARN, 2 ERROR)."""
+    t = typestore().types
+    kv = [t["diagnostic_msgs/msg/KeyValue"](key=k, value=v) for k, v in values.items()]
+    return t[DIAGNOSTIC_STATUS](level=level, name=name, message=message,
+                                hardware_id="follow", values=kv)
+
+
+def pose_position(msg: Any) -> FloatArray:
+    """Position (3,) of a PoseStamped, metres."""
+    p = msg.pose.position
+    return np.array([p.x, p.y, p.z])
+
+
+def depth_from_image(msg: Any) -> tuple[np.ndarray, float]:
+    """Depth array and its unit (m per count) from a sensor_msgs/Image (16UC1, mono16 or 32FC1)."""
+    enc = str(msg.encoding).lower()
+    h, w = int(msg.height), int(msg.width)
+    raw = np.asarray(msg.data, dtype=np.uint8)
+    if enc in ("16uc1", "mono16"):
+        dtype, unit = (">u2" if msg.is_bigendian else "<u2"), 0.001
+    elif enc == "32fc1":
+        dtype, unit = (">f4" if msg.is_bigendian else "<f4"), 1.0
+    else:
+        raise ValueError(f"unsupported depth encoding {msg.encoding!r} (expected 16UC1, mono16 or 32FC1)")
+    bpp = np.dtype(dtype).itemsize
+    step = int(msg.step) if int(msg.step) else w * bpp
+    if h <= 0 or w <= 0 or step < w * bpp or raw.size < step * h:
+        raise ValueError(f"image data of {raw.size} bytes does not hold {w}×{h} pixels (step {step})")
+    rows = raw[: step * h].reshape(h, step)[:, : w * bpp]
+    depth = np.ascontiguousarray(rows).view(dtype).reshape(h, w)
+    native = depth.astype(np.uint16 if bpp == 2 else np.float32)
+    return native, unit
+
+
+def camera_info_from_msg(msg: Any) -> CameraInfo:
+    """CameraInfo from a sensor_msgs/CameraInfo message (K gives fx, fy, cx, cy)."""
+    k = np.asarray(msg.k, dtype=np.float64).reshape(3, 3)
+    return CameraInfo(width=int(msg.width), height=int(msg.height), fx=float(k[0, 0]), fy=float(k[1, 1]),
+                      cx=float(k[0, 2]), cy=float(k[1, 2]), frame_id=str(msg.header.frame_id) or "camera",
+                      distortion_model=str(msg.distortion_model),
+                      distortion=tuple(float(x) for x in np.asarray(msg.d).reshape(-1)))

@@ -1,0 +1,120 @@
+"""PCL StatisticalOutlierRemoval and RadiusOutlierRemoval with PCL 1.13's exact rules.
+
+SOR: for every finite point search its k+1 nearest neighbours, skip the point itself, mean the k distances; the
+threshold is ``mean + mul·std`` over the points that had neighbours (``n − 1`` standard deviation); keep a point when
+its mean distance ≤ threshold. Non-finite points get distance 0 and are kept, exactly as PCL 1.13 does.
+ROR: keep a point when at least ``min_neighbors`` OTHER points lie within ``radius`` (squared distance ≤ r²);
+non-finite points are removed.
+
+Squared distances are recomputed in float32 in FLANN's order (``dx² + dy² + dz²``), so threshold decisions match PCL's
+bit for bit; the neighbour search itself is scipy's exact kd-tree.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from follow.frames import Float32Array
+from follow.perception.cloud import BoolArray, as_points, finite_mask
+
+
+def _sq_dists_f32(pts: Float32Array, nbr: np.ndarray) -> Float32Array:
+    """float32 squared distances from every point to its neighbours ``nbr`` (N, K), as FLANN computes them."""
+    d = pts[nbr] - pts[:, None, :]
+    out: Float32Array = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
+    return out
+
+
+def sor_mean_distances(cloud: Float32Array, k: int) -> tuple[Float32Array, BoolArray]:
+    """Per-point mean distance (m, float32) to its ``k`` nearest other points, and which points were valid.
+
+    Invalid (non-finite) points get 0, as in PCL. With fewer than ``k + 1`` finite points the mean is over the
+    neighbours that exist (PCL reads past its result there).
+    """
+    if k < 1:
+        raise ValueError(f"k must be ≥ 1, got {k}")
+    pts = as_points(cloud)
+    ok = finite_mask(pts)
+    out = np.zeros(len(pts), np.float32)
+    good = pts[ok]
+    n = len(good)
+    if n == 0:
+        return out, ok
+    kk = min(k + 1, n)
+    tree = cKDTree(good.astype(np.float64), balanced_tree=False, compact_nodes=False)
+    _, nbr = tree.query(good.astype(np.float64), k=kk)
+    nbr = np.asarray(nbr).reshape(n, kk)
+    sq = _sq_dists_f32(good, nbr)
+    # the query point itself comes first (distance 0); sqrt in double as PCL
+    mean_d = np.sqrt(sq[:, 1:].astype(np.float64)).sum(axis=1) / k
+    out[ok] = mean_d.astype(np.float32)
+    return out, ok
+
+
+def sor_threshold(distances: Float32Array, valid: BoolArray, std_mul: float) -> float:
+    """PCL's SOR threshold ``mean + std_mul·std`` (float64); NaN when fewer than two points had neighbours."""
+    d = distances.astype(np.float64)
+    sq = (distances * distances).astype(np.float64)  # PCL squares the float
+    n = float(np.count_nonzero(valid))
+    s, ss = float(d.sum()), float(sq.sum())
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean = np.float64(s) / np.float64(n)
+        var = (np.float64(ss) - np.float64(s) * np.float64(s) / np.float64(n)) / (np.float64(n) - 1.0)
+        return float(mean + std_mul * np.sqrt(var))
+
+
+def statistical_outlier_mask(cloud: Float32Array, k: int, std_mul: float, *, negative: bool = False) -> BoolArray:
+    """PCL StatisticalOutlierRemoval (meanK = ``k``, stddev multiplier ``std_mul``): True for kept points.
+
+    ``negative`` returns the outliers instead (PCL ``setNegative``).
+    """
+    distances, valid = sor_mean_distances(cloud, k)
+    thr = sor_threshold(distances, valid, std_mul)
+    d = distances.astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        # comparisons with a NaN threshold are false in C++ too: then every point is kept
+        removed = (d <= thr) if negative else (d > thr)
+    return np.asarray(~removed)
+
+
+def statistical_outlier_removal(cloud: Float32Array, k: int, std_mul: float) -> Float32Array:
+    """The points PCL's StatisticalOutlierRemoval keeps, in input order, ``(M, 3)`` float32."""
+    pts = as_points(cloud)
+    return pts[statistical_outlier_mask(pts, k, std_mul)]
+
+
+def radius_outlier_mask(cloud: Float32Array, radius_m: float, min_neighbors: int) -> BoolArray:
+    """PCL RadiusOutlierRemoval: True for finite points with ≥ ``min_neighbors`` others within ``radius_m`` (m).
+
+    A radius of 0 keeps nothing (PCL refuses it and returns an empty cloud).
+    """
+    pts = as_points(cloud)
+    keep = np.zeros(len(pts), bool)
+    ok = finite_mask(pts)
+    good = pts[ok]
+    n = len(good)
+    if radius_m <= 0 or n == 0:
+        return keep
+    if min_neighbors < 1:
+        keep[ok] = True
+        return keep
+    kk = min_neighbors + 1
+    if kk > n:
+        return keep
+    tree = cKDTree(good.astype(np.float64), balanced_tree=False, compact_nodes=False)
+    # a small margin on the bound: the decision itself is made on PCL's float32 squared distance below
+    _, nbr = tree.query(good.astype(np.float64), k=[kk], distance_upper_bound=radius_m * (1.0 + 1e-5) + 1e-9)
+    nbr = np.asarray(nbr).reshape(n)
+    found = nbr < n
+    last = np.where(found, nbr, 0)
+    d = good[last] - good
+    sq = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
+    keep[np.flatnonzero(ok)] = found & (sq.astype(np.float64) <= radius_m * radius_m)
+    return keep
+
+
+def radius_outlier_removal(cloud: Float32Array, radius_m: float, min_neighbors: int) -> Float32Array:
+    """The points PCL's RadiusOutlierRemoval keeps, in input order, ``(M, 3)`` float32."""
+    pts = as_points(cloud)
+    return pts[radius_outlier_mask(pts, radius_m, min_neighbors)]

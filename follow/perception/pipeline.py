@@ -1,0 +1,209 @@
+"""The perception pipeline the engine calls once per frame: crop → voxel → ror → sor → nearest.
+
+``backend: exact`` builds the organized cloud and runs PCL-exact filters on it; ``backend: fast`` works on the
+depth image itself (:mod:`follow.perception.organized`). Every stage is enabled by the profile. A clock is injected
+(``timer``, seconds, e.g. ``time.perf_counter``) so this module stays free of clocks; without one ``stage_ms`` is empty.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from follow.frames import CameraInfo, DepthFrame, Float32Array, FloatArray, depth_to_points
+from follow.perception import organized
+from follow.perception.cloud import crop_depth, finite_mask, raw_nearest
+from follow.perception.nearest import NearestResult, robust_nearest
+from follow.perception.outliers import radius_outlier_mask, statistical_outlier_mask
+from follow.perception.voxel import voxel_grid
+from follow.profile import PerceptionConfig
+
+Timer = Callable[[], float]
+
+
+@dataclass
+class Detection:
+    """What perception found in one frame.
+
+    Attributes:
+        point_m: the chosen target (3,), camera optical frame, metres; None = no target.
+        confidence: 0..1 (0 when there is no target).
+        raw_nearest_m: the plain nearest valid point of the unfiltered frame (m), for ``view`` and diagnostics.
+        stage_points: points remaining after each stage (``input`` = pixels of the frame).
+        stage_ms: compute time of each stage (ms); empty when no timer was given.
+        reason: why there is no target ("" when there is one).
+        cloud_m: the filtered cloud (N, 3) float32 (m) when the pipeline was asked to keep it, else None.
+    """
+
+    point_m: FloatArray | None
+    confidence: float
+    raw_nearest_m: FloatArray | None
+    stage_points: dict[str, int] = field(default_factory=dict)
+    stage_ms: dict[str, float] = field(default_factory=dict)
+    reason: str = ""
+    cloud_m: Float32Array | None = None
+
+
+class _Clock:
+    """Per-stage stopwatch over an injected timer (no-op without one)."""
+
+    def __init__(self, timer: Timer | None, out: dict[str, float]) -> None:
+        self.timer = timer
+        self.out = out
+        self.t = timer() if timer is not None else 0.0
+
+    def lap(self, name: str) -> None:
+        if self.timer is not None:
+            now = self.timer()
+            self.out[name] = self.out.get(name, 0.0) + (now - self.t) * 1000.0
+            self.t = now
+
+
+class Pipeline:
+    """One camera's perception chain, built once from a profile's ``perception`` section and reused per frame.
+
+    Args:
+        config: the perception section.
+        info: intrinsics of the frames to come; a frame of another size gives a Detection with no target.
+        timer: a clock in seconds (e.g. ``time.perf_counter``) for ``stage_ms``; None disables timing.
+        keep_cloud: also return the filtered cloud in ``Detection.cloud_m`` (for ``follow filter``).
+    """
+
+    def __init__(self, config: PerceptionConfig, info: CameraInfo, timer: Timer | None = None,
+                 keep_cloud: bool = False) -> None:
+        self.config = config
+        self.info = info
+        self.timer = timer
+        self.keep_cloud = keep_cloud
+        self._rays = organized.Rays.of(info)
+        self._prep: organized.Prepared | None = None
+        if config.backend == "fast":
+            organized.warm_up()
+
+    # ------------------------------------------------------------------ public
+    def process(self, frame: DepthFrame) -> Detection:
+        """Run the chain on one frame. Never raises on bad pixel data (NaN, zeros, saturated): no target instead."""
+        h, w = np.shape(frame.depth)[:2]
+        if np.ndim(frame.depth) != 2 or (w, h) != (self.info.width, self.info.height):
+            return Detection(None, 0.0, None, {"input": int(np.size(frame.depth))}, {},
+                             f"frame is {w}×{h}, camera info says {self.info.width}×{self.info.height}")
+        if not (math.isfinite(frame.depth_unit_m) and frame.depth_unit_m > 0):
+            return Detection(None, 0.0, None, {"input": h * w}, {}, f"invalid depth unit {frame.depth_unit_m}")
+        if self.config.backend == "fast" and not self._needs_cloud():
+            return self._process_fast(frame)
+        return self._process_cloud(frame)
+
+    # ------------------------------------------------------------------ backends
+    def _needs_cloud(self) -> bool:
+        c = self.config
+        return c.voxel.enabled or c.ror.enabled or c.sor.enabled or self.keep_cloud
+
+    def _density(self, leaf_m: float | None) -> Callable[[float], float]:
+        fxfy = self.info.fx * self.info.fy
+
+        def density(z_m: float) -> float:
+            organized_density = fxfy / max(z_m, 1e-6) ** 2
+            return organized_density if leaf_m is None else min(organized_density, 1.0 / leaf_m**2)
+
+        return density
+
+    def _process_fast(self, frame: DepthFrame) -> Detection:
+        c = self.config
+        ms: dict[str, float] = {}
+        clock = _Clock(self.timer, ms)
+        lo, hi = (c.crop.min_depth_m, c.crop.max_depth_m) if c.crop.enabled else (0.0, math.inf)
+        depth = np.asarray(frame.depth)
+        if depth.dtype not in (np.uint16, np.float32):
+            depth = depth.astype(np.float32)
+        prep = organized.prepare(depth, frame.depth_unit_m, lo, hi, self._rays, self._prep)
+        self._prep = prep
+        clock.lap("crop")
+        points: dict[str, int] = {"input": depth.size}
+        if c.crop.enabled:
+            points["crop"] = prep.n_crop
+        raw = self._raw_from_index(frame, prep.raw_index)
+        if c.nearest.method == "raw":
+            res = self._raw_choice_fast(prep)
+        else:
+            n = c.nearest
+            sr = organized.robust_search(prep, self._rays, n.support_radius_m, n.min_support, n.min_support_fraction,
+                                         n.border_margin_px, n.refine_radius_m)
+            if sr.point_m is None:
+                res = NearestResult(None, 0.0, sr.best_rejected_support,
+                                    "no valid points" if prep.n_crop == 0 else "no point has enough support")
+            else:
+                conf = min(1.0, sr.support / (2.0 * sr.required)) if sr.required > 0 else 1.0
+                res = (NearestResult(sr.point_m, conf, sr.support) if conf >= n.min_confidence
+                       else NearestResult(None, conf, sr.support, "confidence below min_confidence"))
+        clock.lap("nearest")
+        return Detection(res.point_m, res.confidence if res.point_m is not None else 0.0, raw, points, ms, res.reason)
+
+    def _raw_from_index(self, frame: DepthFrame, index: int) -> FloatArray | None:
+        if index < 0:
+            return None
+        v, u = divmod(index, self.info.width)
+        z = float(np.asarray(frame.depth)[v, u]) * frame.depth_unit_m
+        return np.array([float(self._rays.rx[u]) * z, float(self._rays.ry[v]) * z, z])
+
+    def _raw_choice_fast(self, prep: organized.Prepared) -> NearestResult:
+        bmin = prep.block_min_r2
+        if prep.n_crop == 0 or not np.isfinite(bmin).any():
+            return NearestResult(None, 0.0, 0, "no valid points")
+        b = int(np.argmin(bmin))
+        nbx = (self.info.width + organized.BLOCK_PX - 1) // organized.BLOCK_PX
+        v0, u0 = (b // nbx) * organized.BLOCK_PX, (b % nbx) * organized.BLOCK_PX
+        tile = prep.z_m[v0 : v0 + organized.BLOCK_PX, u0 : u0 + organized.BLOCK_PX]
+        rx = self._rays.rx[u0 : u0 + tile.shape[1]]
+        ry = self._rays.ry[v0 : v0 + tile.shape[0]]
+        r2 = tile.astype(np.float64) ** 2 * (1.0 + rx[None, :] ** 2 + ry[:, None] ** 2)
+        r2[~np.isfinite(r2)] = np.inf
+        j = int(np.argmin(r2))
+        tv, tu = divmod(j, tile.shape[1])
+        z = float(tile[tv, tu])
+        return NearestResult(np.array([float(rx[tu]) * z, float(ry[tv]) * z, z]), 1.0, 0)
+
+    def _process_cloud(self, frame: DepthFrame) -> Detection:
+        c = self.config
+        ms: dict[str, float] = {}
+        clock = _Clock(self.timer, ms)
+        points: dict[str, int] = {"input": int(np.size(frame.depth))}
+        organized_cloud = depth_to_points(frame.depth_m(), self.info)
+        flat = organized_cloud.reshape(-1, 3)
+        cloud = flat[finite_mask(flat)]
+        points["valid"] = len(cloud)
+        clock.lap("cloud")
+        raw = raw_nearest(cloud)
+        if c.crop.enabled:
+            cloud = crop_depth(cloud, c.crop.min_depth_m, c.crop.max_depth_m)
+            points["crop"] = len(cloud)
+            clock.lap("crop")
+        if c.voxel.enabled and len(cloud):
+            cloud = voxel_grid(cloud, c.voxel.leaf_m)
+        if c.voxel.enabled:
+            points["voxel"] = len(cloud)
+            clock.lap("voxel")
+        if c.ror.enabled:
+            cloud = cloud[radius_outlier_mask(cloud, c.ror.radius_m, c.ror.min_neighbors)]
+            points["ror"] = len(cloud)
+            clock.lap("ror")
+        if c.sor.enabled:
+            if len(cloud):
+                cloud = cloud[statistical_outlier_mask(cloud, c.sor.k, c.sor.std_mul)]
+            points["sor"] = len(cloud)
+            clock.lap("sor")
+        if c.nearest.method == "raw":
+            p = raw_nearest(cloud)
+            res = NearestResult(p, 1.0 if p is not None else 0.0, 0, "" if p is not None else "no valid points")
+        else:
+            res = robust_nearest(cloud, c.nearest, self._density(c.voxel.leaf_m if c.voxel.enabled else None))
+        clock.lap("nearest")
+        return Detection(res.point_m, res.confidence if res.point_m is not None else 0.0, raw, points, ms, res.reason,
+                         cloud if self.keep_cloud else None)
+
+
+def make_pipeline(config: PerceptionConfig, info: CameraInfo, timer: Timer | None = None) -> Pipeline:
+    """Build the pipeline a profile's perception section describes (see :class:`Pipeline`)."""
+    return Pipeline(config, info, timer)

@@ -109,6 +109,9 @@ class NearestConfig:
 
     ``raw``: the point nearest the camera (Euclidean distance, as the thesis). ``robust``: the nearest surface point
     with at least ``min_support`` valid points within ``support_radius_m``, refined over ``refine_radius_m``.
+    The support needed also scales with depth: at least ``min_support_fraction`` of the points an ideal surface facing
+    the camera would give within the radius at that depth. ``border_margin_px``: candidates this close to the image
+    border are not chosen (fast backend; fragments cut by the border).
     """
 
     method: Literal["raw", "robust"] = "raw"
@@ -116,6 +119,8 @@ class NearestConfig:
     min_support: int = _f(30, 1, 100000)
     refine_radius_m: float = _f(0.008, 0.0, 0.5, unit="m")
     min_confidence: float = _f(0.0, 0.0, 1.0)
+    min_support_fraction: float = _f(0.0, 0.0, 1.0)
+    border_margin_px: int = _f(0, 0, 1000)
 
 
 @dataclass(frozen=True)

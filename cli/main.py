@@ -1,0 +1,246 @@
+"""The `follow` command line: parse, build the config, call the library, render. No math, no devices here."""
+
+from __future__ import annotations
+
+import logging
+import sys
+import traceback
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cli.options import ForceOpt, JsonOpt, ProfileOpt, SetOpt, resolve_profile
+from cli.render import (
+    comparison_table,
+    console,
+    err_console,
+    evaluation_table,
+    print_json,
+    progress_bar,
+    staged_progress,
+    session_table,
+)
+from follow import __version__
+from follow.errors import FollowError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Make a UR arm follow a fingertip seen by a depth camera; record, replay, evaluate.")
+profiles_app = typer.Typer(no_args_is_help=True, help="List, show and check profiles.")
+app.add_typer(profiles_app, name="profiles")
+
+_state = {"debug": False}
+
+
+def _version(value: bool) -> None:
+    if value:
+        print(f"follow {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks and debug logs.")] = False,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show info logs.")] = False,
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")] = False,
+) -> None:
+    _state["debug"] = debug
+    level = logging.DEBUG if debug else logging.INFO if verbose else logging.WARNING
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+
+
+@app.command("record")
+def record_cmd(
+    output: Annotated[Path, typer.Option("--output", "-o", help="The MCAP file to write.")],
+    camera: Annotated[str, typer.Option("--camera", help="synthetic | kinect2 | realsense")] = "synthetic",
+    scenario: Annotated[str | None, typer.Option("--scenario", help="Synthetic motion: thesis-xyz, lissajous, steps, still.")] = None,
+    duration: Annotated[float | None, typer.Option("--duration", help="Seconds to record (scenario default).")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="Synthetic noise seed.")] = None,
+    profile: ProfileOpt = "robust",
+    overrides: SetOpt = None,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Record a camera session to ROS 2 MCAP (+ OUT.ref.csv, the reference TCP path, for synthetic cameras)."""
+    from follow.record import record
+
+    extra = [f"camera.type={camera}"]
+    if scenario is not None:
+        extra.append(f"camera.scenario={scenario}")
+    if duration is not None:
+        extra.append(f"camera.duration_s={duration}")
+    if seed is not None:
+        extra.append(f"camera.seed={seed}")
+    prof = resolve_profile(profile, overrides, extra)
+    with progress_bar("recording", not as_json) as update:
+        summary = record(prof, output, force=force, progress=update)
+    if as_json:
+        print_json(summary.to_dict())
+        return
+    console.print(f"wrote {summary.output} ({summary.frames} frames, {summary.duration_s:.1f} s, "
+                  f"{summary.bytes_written / max(summary.frames, 1) / 1024:.0f} KiB/frame, "
+                  f"{summary.dropped_frames} dropped)")
+    if summary.reference:
+        console.print(f"wrote {summary.reference} (reference TCP trajectory)")
+
+
+@app.command("replay")
+def replay_cmd(
+    recording: Annotated[Path, typer.Argument(help="A depth recording (ROS 2 MCAP).")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="The run MCAP to write.")],
+    profile: ProfileOpt = "robust",
+    overrides: SetOpt = None,
+    rate: Annotated[float | None, typer.Option("--rate", help="0: as fast as possible (default); 1.0: real time.")] = None,
+    depth_topic: Annotated[str | None, typer.Option("--depth-topic", help="The depth Image topic when there are several.")] = None,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Send every frame through perception → mapping → planner → simulated UR5; write a run MCAP."""
+    from follow.engine import replay
+
+    extra = [f"run.rate={rate}"] if rate is not None else []
+    prof = resolve_profile(profile, overrides, extra)
+    with progress_bar("replaying", not as_json) as update:
+        summary = replay(prof, recording, output, force=force, depth_topic=depth_topic, progress=update)
+    if as_json:
+        print_json(summary.to_dict())
+        return
+    console.print(session_table(summary, f"Replay with {prof.name}"))
+    console.print(f"wrote {summary.output}")
+
+
+@app.command("evaluate")
+def evaluate_cmd(
+    reference: Annotated[Path, typer.Argument(help="Reference: CSV t,x,y,z, TUM text, or an MCAP with a PoseStamped reference.")],
+    run: Annotated[Path, typer.Argument(help="The run MCAP (its /follow/tcp_pose), or a CSV/TUM trajectory.")],
+    plot: Annotated[Path | None, typer.Option("--plot", help="Write reference vs robot per axis to this image.")] = None,
+    ref_topic: Annotated[str | None, typer.Option("--ref-topic", help="PoseStamped topic of an MCAP reference.")] = None,
+    max_lag: Annotated[float, typer.Option("--max-lag", help="Largest lag searched, s.")] = 1.0,
+    as_json: JsonOpt = False,
+) -> None:
+    """Per-axis accuracy (100 − MAPE, thesis Eq. 4.2), RMSE, p95/max error (mm) and lag (s)."""
+    from follow.evaluate import evaluate
+    from follow.trajectories import RUN_TCP_TOPIC, load_trajectory
+
+    ref = load_trajectory(reference, ref_topic)
+    robot = load_trajectory(run, RUN_TCP_TOPIC)
+    ev = evaluate(ref, robot, max_lag_s=max_lag)
+    if plot is not None:
+        from follow.plots import plot_axes
+
+        plot_axes(ref, robot, ev, plot, title=run.name)
+    if as_json:
+        print_json(ev.to_dict() | ({"plot": str(plot)} if plot else {}))
+        return
+    console.print(evaluation_table(ev, f"{run.name} vs {reference.name}"))
+    for w in ev.warnings:
+        err_console.print(f"[yellow]warning:[/yellow] {w}")
+    if plot is not None:
+        console.print(f"wrote {plot}")
+
+
+@app.command("demo")
+def demo_cmd(
+    out: Annotated[Path, typer.Option("--out", help="Directory for the recording, runs and plots.")] = Path("out/demo"),
+    scenario: Annotated[str, typer.Option("--scenario", help="Synthetic scenario.")] = "thesis-xyz",
+    as_json: JsonOpt = False,
+) -> None:
+    """Record a synthetic session, replay it on the simulated UR5 (vg_sor and robust), evaluate, plot."""
+    from follow.demo import run_demo
+
+    with staged_progress(not as_json) as stage:
+        result = run_demo(out, scenario=scenario, progress=stage)
+    if as_json:
+        print_json({name: ev.to_dict() for name, ev in result.evaluations.items()})
+        return
+    console.print(f"recorded {result.recording.output} ({result.recording.frames} frames) and {result.recording.reference}")
+    for name, run in result.runs.items():
+        console.print(session_table(run, f"Replay with {name}"))
+    for name, ev in result.evaluations.items():
+        console.print(evaluation_table(ev, f"{scenario} replayed with {name}"))
+    console.print(comparison_table(result.evaluations))
+    for name, path in result.plots.items():
+        console.print(f"plot ({name}): {path}")
+
+
+@profiles_app.command("list")
+def profiles_list(as_json: JsonOpt = False) -> None:
+    """The profiles found (./profiles, $FOLLOW_PROFILE_PATH, shipped)."""
+    from follow.profile import list_profiles, load_profile
+
+    found = list_profiles()
+    if as_json:
+        print_json({n: str(p) for n, p in found.items()})
+        return
+    from rich.table import Table
+
+    table = Table(title="Profiles")
+    table.add_column("name")
+    table.add_column("description")
+    table.add_column("file")
+    for name, path in found.items():
+        try:
+            desc = load_profile(str(path)).description
+        except FollowError as exc:
+            desc = f"[red]invalid: {exc.one_line()}[/red]"
+        table.add_row(name, desc, str(path))
+    console.print(table)
+
+
+@profiles_app.command("show")
+def profiles_show(name: Annotated[str, typer.Argument(help="Profile name or path.")], overrides: SetOpt = None,
+                  as_json: JsonOpt = False) -> None:
+    """The fully resolved profile (extends and --set applied) as YAML."""
+    prof = resolve_profile(name, overrides)
+    if as_json:
+        print_json(prof.to_dict())
+    else:
+        print(prof.to_yaml(), end="")
+
+
+@profiles_app.command("check")
+def profiles_check(path: Annotated[Path, typer.Argument(help="A profile YAML file.")], overrides: SetOpt = None) -> None:
+    """Validate a profile file strictly; exit 1 with the offending key when it is wrong."""
+    prof = resolve_profile(str(path), overrides)
+    console.print(f"{path}: valid profile {prof.name!r}")
+
+
+def _register_optional_commands() -> None:
+    """Commands that live in their own modules."""
+    import importlib
+
+    for module_name in ("cli.perception_cmds", "cli.live_cmds", "cli.import_cmds"):
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name == module_name:
+                continue
+            raise
+        module.register(app)
+
+
+_register_optional_commands()
+
+
+def main() -> None:
+    """Entry point: run the app; a FollowError becomes one line on stderr and exit code 1."""
+    try:
+        app()
+    except FollowError as exc:
+        if _state["debug"]:
+            traceback.print_exc()
+        err_console.print(f"[bold red]error:[/bold red] {exc.one_line()}", highlight=False, soft_wrap=True)
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        err_console.print("interrupted")
+        sys.exit(130)
+    except Exception as exc:  # noqa: BLE001 - the last line of defence: no traceback for users
+        if _state["debug"]:
+            traceback.print_exc()
+        err_console.print(f"[bold red]internal error:[/bold red] {type(exc).__name__}: {exc} — "
+                          "rerun with --debug for the traceback and report it", highlight=False, soft_wrap=True)
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,106 @@
+"""Rendering of summaries: rich tables for people, JSON for scripts."""
+
+from __future__ import annotations
+
+import json
+from contextlib import contextmanager
+from collections.abc import Iterator
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from follow.engine import SessionSummary
+from follow.evaluate import Evaluation
+
+console = Console(stderr=False)
+err_console = Console(stderr=True)
+
+THESIS_ACCURACY = {
+    "thesis: Cartesian path, VG+ROR+SOR": (85.79, 87.14, 79.63),
+    "thesis: time parameterisation, VG+SOR": (97.32, 93.34, 91.77),
+}
+
+
+def print_json(data: Any) -> None:
+    """One JSON document on stdout."""
+    print(json.dumps(data, indent=2, default=str))
+
+
+@contextmanager
+def progress_bar(label: str, enabled: bool = True) -> Iterator[Any]:
+    """A rich progress bar on stderr; yields ``update(done, total)``."""
+    if not enabled:
+        yield lambda done, total: None
+        return
+    with Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=err_console, transient=True) as progress:
+        task = progress.add_task(label, total=None)
+
+        def update(done: int, total: int) -> None:
+            progress.update(task, completed=done, total=total or None)
+
+        yield update
+
+
+@contextmanager
+def staged_progress(enabled: bool = True) -> Iterator[Any]:
+    """Rich progress bars on stderr, one per stage; yields ``stage(label) -> update(done, total)``."""
+    if not enabled:
+        yield lambda label: (lambda done, total: None)
+        return
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=err_console) as progress:
+
+        def stage(label: str) -> Any:
+            task = progress.add_task(label, total=None)
+
+            def update(done: int, total: int) -> None:
+                progress.update(task, completed=done, total=total or None)
+
+            return update
+
+        yield stage
+
+
+def evaluation_table(ev: Evaluation, title: str = "Accuracy per axis") -> Table:
+    """Per-axis accuracy, MAPE, RMSE, p95 and max error, with the lag in the caption."""
+    table = Table(title=title)
+    for col in ("axis", "accuracy %", "MAPE %", "RMSE mm", "p95 mm", "max mm"):
+        table.add_column(col, justify="right")
+    for a in ev.axes:
+        table.add_row(a.axis.upper(), f"{a.accuracy_pct:.2f}" if a.accuracy_pct is not None else "n/a",
+                      f"{a.mape_pct:.3f}" if a.mape_pct is not None else "undefined",
+                      f"{a.rmse_mm:.2f}", f"{a.p95_mm:.2f}", f"{a.max_mm:.2f}")
+    lag = f"{ev.lag_s * 1000:.1f} ms" if ev.lag_s is not None else f"n/a ({ev.lag_note})"
+    table.caption = f"3-D RMSE {ev.rmse_3d_mm:.2f} mm · lag {lag} · {ev.samples} samples over " \
+                    f"{ev.overlap_s[1] - ev.overlap_s[0]:.1f} s"
+    return table
+
+
+def comparison_table(rows: dict[str, Evaluation]) -> Table:
+    """Accuracy per axis of several runs next to the thesis' numbers."""
+    table = Table(title="Per-axis accuracy (100 − MAPE), %")
+    for col in ("run", "X", "Y", "Z", "3-D RMSE mm", "lag ms"):
+        table.add_column(col, justify="right")
+    for name, ev in rows.items():
+        acc = [f"{a.accuracy_pct:.2f}" if a.accuracy_pct is not None else "n/a" for a in ev.axes]
+        table.add_row(name, *acc, f"{ev.rmse_3d_mm:.2f}", f"{ev.lag_s * 1000:.1f}" if ev.lag_s is not None else "n/a")
+    for name, (x, y, z) in THESIS_ACCURACY.items():
+        table.add_row(f"[dim]{name}[/dim]", f"[dim]{x:.2f}[/dim]", f"[dim]{y:.2f}[/dim]", f"[dim]{z:.2f}[/dim]",
+                      "", "[dim]140 (latency)[/dim]")
+    return table
+
+
+def session_table(s: SessionSummary, title: str = "Replay") -> Table:
+    """Frames, targets and per-stage compute latency of a session."""
+    table = Table(title=f"{title}: {s.frames} frames, {s.targets} with a target, {s.cycles} control cycles, "
+                        f"{s.duration_s:.1f} s simulated in {s.wall_s:.1f} s")
+    for col in ("stage", "mean ms", "p99 ms", "max ms"):
+        table.add_column(col, justify="right")
+    for name, st in s.stage_stats.items():
+        table.add_row(name, f"{st.mean_ms:.3f}", f"{st.p99_ms:.3f}", f"{st.max_ms:.3f}")
+    if s.safety_events:
+        table.caption = "safety: " + ", ".join(f"{k} ×{v}" for k, v in sorted(s.safety_events.items()))
+    return table

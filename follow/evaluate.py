@@ -1,0 +1,175 @@
+"""How well the robot followed: per-axis MAPE (thesis Eq. 4.2), accuracy, RMSE / max / p95 error and lag.
+
+Association is by time stamp: the robot trajectory is linearly interpolated at every reference time inside the
+overlap of the two. MAPE = 100 % / N · Σ |A_n − F_n| / |A_n| with A the reference and F the robot; accuracy =
+100 % − MAPE. MAPE divides by the reference, so an axis whose reference comes near 0 makes it meaningless: such an
+axis is reported with ``mape_pct = None`` and a reason instead of a huge or infinite number.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from follow.errors import RecordingError
+from follow.frames import FloatArray
+
+AXES = ("x", "y", "z")
+MAPE_MIN_ABS_REFERENCE_M = 0.005
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Positions over time: ``t_s`` (N,) seconds, increasing; ``p_m`` (N, 3) metres in the robot base frame."""
+
+    t_s: FloatArray
+    p_m: FloatArray
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.t_s, dtype=np.float64).reshape(-1)
+        p = np.asarray(self.p_m, dtype=np.float64).reshape(-1, 3)
+        if t.shape[0] != p.shape[0]:
+            raise ValueError(f"{t.shape[0]} time stamps for {p.shape[0]} positions")
+        keep = np.isfinite(t) & np.all(np.isfinite(p), axis=1)
+        t, p = t[keep], p[keep]
+        order = np.argsort(t, kind="stable")
+        t, p = t[order], p[order]
+        unique = np.concatenate(([True], np.diff(t) > 0)) if t.size else np.zeros(0, bool)
+        object.__setattr__(self, "t_s", t[unique])
+        object.__setattr__(self, "p_m", p[unique])
+
+    def at(self, t_s: FloatArray) -> FloatArray:
+        """Linear interpolation at times ``t_s`` (inside the trajectory's span), (M, 3) metres."""
+        return np.stack([np.interp(t_s, self.t_s, self.p_m[:, i]) for i in range(3)], axis=-1)
+
+    @property
+    def span_s(self) -> tuple[float, float]:
+        """First and last time stamp."""
+        return (float(self.t_s[0]), float(self.t_s[-1])) if self.t_s.size else (float("nan"), float("nan"))
+
+
+@dataclass
+class AxisScore:
+    """Scores of one axis (errors in millimetres)."""
+
+    axis: str
+    mape_pct: float | None
+    accuracy_pct: float | None
+    rmse_mm: float
+    max_mm: float
+    p95_mm: float
+    mean_abs_mm: float
+    note: str = ""
+
+
+@dataclass
+class Evaluation:
+    """The result of comparing a robot trajectory with its reference."""
+
+    axes: list[AxisScore]
+    rmse_3d_mm: float
+    samples: int
+    overlap_s: tuple[float, float]
+    lag_s: float | None
+    lag_note: str = ""
+    warnings: list[str] = field(default_factory=list)
+
+    def axis(self, name: str) -> AxisScore:
+        """The score of axis ``x``, ``y`` or ``z``."""
+        return next(a for a in self.axes if a.axis == name)
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain data for ``--json``."""
+        return {
+            "axes": {a.axis: {"mape_pct": a.mape_pct, "accuracy_pct": a.accuracy_pct, "rmse_mm": a.rmse_mm,
+                              "max_mm": a.max_mm, "p95_mm": a.p95_mm, "mean_abs_mm": a.mean_abs_mm, "note": a.note}
+                     for a in self.axes},
+            "rmse_3d_mm": self.rmse_3d_mm, "samples": self.samples, "overlap_s": list(self.overlap_s),
+            "lag_s": self.lag_s, "lag_note": self.lag_note, "warnings": self.warnings,
+        }
+
+
+def mape_pct(reference: FloatArray, robot: FloatArray) -> float:
+    """Mean absolute percentage error of one axis, % (thesis Eq. 4.2)."""
+    a = np.asarray(reference, dtype=np.float64)
+    f = np.asarray(robot, dtype=np.float64)
+    return float(100.0 * np.mean(np.abs(a - f) / np.abs(a)))
+
+
+def overlap(reference: Trajectory, robot: Trajectory) -> tuple[float, float]:
+    """The time interval both trajectories cover (s); raises RecordingError when they do not overlap."""
+    if reference.t_s.size < 2 or robot.t_s.size < 2:
+        raise RecordingError(f"too few samples to evaluate (reference {reference.t_s.size}, robot {robot.t_s.size})",
+                             "check that the run recorded /follow/tcp_pose and the reference has at least 2 rows")
+    lo = max(reference.span_s[0], robot.span_s[0])
+    hi = min(reference.span_s[1], robot.span_s[1])
+    if hi <= lo:
+        raise RecordingError(
+            f"reference ({reference.span_s[0]:.3f}–{reference.span_s[1]:.3f} s) and robot "
+            f"({robot.span_s[0]:.3f}–{robot.span_s[1]:.3f} s) do not overlap in time",
+            "both must be stamped in the recording's clock; evaluate the run made from this recording")
+    return lo, hi
+
+
+def estimate_lag_s(reference: Trajectory, robot: Trajectory, max_lag_s: float = 1.0,
+                   step_s: float = 0.001) -> tuple[float | None, str]:
+    """Delay τ (s) minimising the RMS distance between ref(t) and robot(t + τ); positive = robot behind.
+
+    Returns (None, reason) when the reference hardly moves (no motion to align).
+    """
+    lo, hi = overlap(reference, robot)
+    t = reference.t_s[(reference.t_s >= lo) & (reference.t_s <= hi)]
+    ref = reference.at(t)
+    if float(np.max(np.ptp(ref, axis=0))) < 0.005:
+        return None, "reference moves < 5 mm: lag undefined"
+    taus = np.arange(-max_lag_s, max_lag_s + step_s / 2, step_s)
+    costs = np.full(taus.shape, np.inf)
+    for i, tau in enumerate(taus):
+        shifted = t + tau
+        ok = (shifted >= robot.span_s[0]) & (shifted <= robot.span_s[1])
+        if np.count_nonzero(ok) < max(10, t.size // 2):
+            continue
+        d = robot.at(shifted[ok]) - ref[ok]
+        costs[i] = float(np.mean(np.sum(d * d, axis=1)))
+    if not np.any(np.isfinite(costs)):
+        return None, "too little overlap to estimate the lag"
+    k = int(np.argmin(costs))
+    best = float(taus[k])
+    if 0 < k < len(taus) - 1 and np.all(np.isfinite(costs[k - 1:k + 2])):
+        c0, c1, c2 = costs[k - 1], costs[k], costs[k + 1]
+        denom = c0 - 2 * c1 + c2
+        if denom > 0:
+            best += float(0.5 * (c0 - c2) / denom) * step_s
+    note = "at the search limit: the true lag may be larger" if k in (0, len(taus) - 1) else ""
+    return best, note
+
+
+def evaluate(reference: Trajectory, robot: Trajectory, max_lag_s: float = 1.0) -> Evaluation:
+    """Score ``robot`` against ``reference`` (both in the robot base frame, metres, the same clock)."""
+    lo, hi = overlap(reference, robot)
+    inside = (reference.t_s >= lo) & (reference.t_s <= hi)
+    t = reference.t_s[inside]
+    a = reference.p_m[inside]
+    f = robot.at(t)
+    err_mm = np.abs(a - f) * 1000.0
+    warnings: list[str] = []
+    if inside.sum() < reference.t_s.size:
+        warnings.append(f"{reference.t_s.size - int(inside.sum())} reference samples lie outside the run and were ignored")
+    axes = []
+    for i, name in enumerate(AXES):
+        e = err_mm[:, i]
+        min_abs = float(np.min(np.abs(a[:, i])))
+        if min_abs < MAPE_MIN_ABS_REFERENCE_M:
+            m, acc = None, None
+            note = (f"reference comes within {min_abs * 1000:.1f} mm of 0 on {name}: MAPE is undefined "
+                    f"(it divides by the reference); use RMSE")
+            warnings.append(note)
+        else:
+            m = mape_pct(a[:, i], f[:, i])
+            acc, note = 100.0 - m, ""
+        axes.append(AxisScore(name, m, acc, float(np.sqrt(np.mean(e * e))), float(np.max(e)),
+                              float(np.percentile(e, 95)), float(np.mean(e)), note))
+    rmse_3d = float(np.sqrt(np.mean(np.sum(err_mm * err_mm, axis=1))))
+    lag, lag_note = estimate_lag_s(reference, robot, max_lag_s)
+    return Evaluation(axes, rmse_3d, int(t.size), (lo, hi), lag, lag_note, warnings)

@@ -1,0 +1,116 @@
+"""Camera → robot: relative motion of the target, axis map or extrinsic, smoothing, deadband, workspace clamp.
+
+The thesis' set-up (section 4.1.1): Δp_robot = M · Δp_camera with M = [[1,0,0],[0,0,−1],[0,1,0]]; the robot goal is
+its start TCP plus the mapped motion of the target since the first frame. The orientation stays the start one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from follow.frames import FloatArray
+from follow.profile import MappingConfig, SafetyConfig
+
+
+class Smoother(Protocol):
+    """A target filter: ``update(p_m, t_s) -> p_m`` (3,) in metres; ``reset()`` forgets the history."""
+
+    def reset(self) -> None: ...
+
+    def update(self, p_m: FloatArray, t_s: float) -> FloatArray: ...
+
+
+def rotation_of(config: MappingConfig) -> FloatArray:
+    """The 3×3 rotation applied to camera-frame motion (the axis map, or the extrinsic's rotation)."""
+    if config.extrinsic is not None:
+        return np.asarray(config.extrinsic, dtype=np.float64)[:3, :3]
+    return np.asarray(config.axis_map, dtype=np.float64)
+
+
+@dataclass
+class GoalUpdate:
+    """Result of one mapping step.
+
+    Attributes:
+        T_base_goal: the TCP goal (4, 4) in the robot base frame, or None while no target was ever seen.
+        position_m: the goal position (3,) before the deadband (for logging), or None.
+        published: True when the goal changed this step (it moved past the deadband).
+        clamped: True when the workspace box clipped the goal.
+    """
+
+    T_base_goal: FloatArray | None
+    position_m: FloatArray | None
+    published: bool
+    clamped: bool
+
+
+class TargetMapper:
+    """Turns camera-frame targets into TCP goals in the robot base frame.
+
+    Args:
+        config: the profile's mapping section.
+        safety: the workspace box the goal is clamped into (m).
+        T_base_tool_start: the robot's TCP at the start (4, 4), base frame; the goal keeps its orientation.
+        smoother: optional filter applied to the mapped goal position.
+    """
+
+    def __init__(self, config: MappingConfig, safety: SafetyConfig, T_base_tool_start: FloatArray,
+                 smoother: Smoother | None = None) -> None:
+        self._config = config
+        self._R = rotation_of(config)
+        self._T_ext = np.asarray(config.extrinsic, dtype=np.float64) if config.extrinsic is not None else None
+        self._box_min = np.asarray(safety.workspace_min_m, dtype=np.float64)
+        self._box_max = np.asarray(safety.workspace_max_m, dtype=np.float64)
+        self._T_start = np.asarray(T_base_tool_start, dtype=np.float64).copy()
+        self._smoother = smoother
+        self._origin_cam: FloatArray | None = None
+        self._published: FloatArray | None = None
+
+    @property
+    def origin_m(self) -> FloatArray | None:
+        """The first target (camera frame, m): the reference of the relative motion."""
+        return self._origin_cam
+
+    def map_point(self, p_cam_m: FloatArray) -> FloatArray:
+        """The goal position (3,) for a camera-frame target, before smoothing, deadband and clamp."""
+        p = np.asarray(p_cam_m, dtype=np.float64)
+        if self._config.mode == "absolute" and self._T_ext is not None:
+            return np.asarray(self._T_ext[:3, :3] @ p + self._T_ext[:3, 3])
+        if self._origin_cam is None:
+            self._origin_cam = p.copy()
+        return np.asarray(self._T_start[:3, 3] + self._config.scale * (self._R @ (p - self._origin_cam)))
+
+    def update(self, p_cam_m: FloatArray | None, t_s: float) -> GoalUpdate:
+        """Map one target (None: no target this frame; the last goal stays)."""
+        if p_cam_m is None or not np.all(np.isfinite(p_cam_m)):
+            return GoalUpdate(self._goal(), None, False, False)
+        position = self.map_point(p_cam_m)
+        if self._smoother is not None:
+            position = np.asarray(self._smoother.update(position, t_s), dtype=np.float64)
+        clipped = np.clip(position, self._box_min, self._box_max)
+        clamped = bool(np.any(clipped != position))
+        published = (self._published is None
+                     or float(np.linalg.norm(clipped - self._published)) >= self._config.deadband_m)
+        if published:
+            self._published = clipped
+        return GoalUpdate(self._goal(), position, published, clamped)
+
+    def _goal(self) -> FloatArray | None:
+        if self._published is None:
+            return None
+        T = self._T_start.copy()
+        T[:3, 3] = self._published
+        return T
+
+
+def reference_positions(tip_cam_m: FloatArray, config: MappingConfig, tcp_start_m: FloatArray) -> FloatArray:
+    """The ideal TCP path for a known fingertip path: ``tcp_start + M · (tip(t) − tip(0))``, (N, 3) metres."""
+    tips = np.asarray(tip_cam_m, dtype=np.float64).reshape(-1, 3)
+    R = rotation_of(config)
+    if config.mode == "absolute" and config.extrinsic is not None:
+        T = np.asarray(config.extrinsic, dtype=np.float64)
+        return np.asarray(tips @ T[:3, :3].T + T[:3, 3])
+    return np.asarray(np.asarray(tcp_start_m)[None, :] + config.scale * ((tips - tips[0]) @ R.T))

@@ -1,0 +1,68 @@
+"""The run MCAP: what the engine did, on the contract's topics, stamped in the recording's clock."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from follow.frames import FloatArray
+from follow.recording import McapRecorder, session_metadata
+
+TARGET_TOPIC = "/follow/target"
+RAW_NEAREST_TOPIC = "/follow/raw_nearest"
+GOAL_TOPIC = "/follow/tcp_goal"
+TCP_TOPIC = "/follow/tcp_pose"
+JOINTS_TOPIC = "/follow/joint_states"
+COMMAND_TOPIC = "/follow/joint_command"
+TIMING_TOPIC = "/follow/timing"
+SAFETY_TOPIC = "/follow/safety"
+BASE_FRAME = "base"
+
+
+class RunLog:
+    """Writes a run: targets (camera frame), goals and TCP poses (base frame), joints, timings, safety events."""
+
+    def __init__(self, path: str | Path, profile_yaml: str, *, force: bool, camera_frame: str,
+                 source: str = "") -> None:
+        self.recorder = McapRecorder(path, force=force,
+                                     metadata=session_metadata("run", profile_yaml, {"source": source}))
+        self.camera_frame = camera_frame
+
+    @property
+    def path(self) -> Path:
+        """The run file."""
+        return self.recorder.path
+
+    def target(self, stamp_s: float, p_cam_m: FloatArray) -> None:
+        """The chosen target (camera frame, m)."""
+        self.recorder.write_point(TARGET_TOPIC, stamp_s, p_cam_m, self.camera_frame)
+
+    def raw_nearest(self, stamp_s: float, p_cam_m: FloatArray) -> None:
+        """The plain nearest point of the frame (camera frame, m), for diagnostics."""
+        self.recorder.write_point(RAW_NEAREST_TOPIC, stamp_s, p_cam_m, self.camera_frame)
+
+    def goal(self, stamp_s: float, T_base_goal: FloatArray) -> None:
+        """A published TCP goal (base frame)."""
+        self.recorder.write_pose(GOAL_TOPIC, stamp_s, T_base_goal, BASE_FRAME)
+
+    def cycle(self, stamp_s: float, T_base_tool: FloatArray, q_rad: FloatArray, qd_rad_s: FloatArray,
+              q_command_rad: FloatArray) -> None:
+        """One control cycle: the actual TCP and joints and the command that was sent."""
+        self.recorder.write_pose(TCP_TOPIC, stamp_s, T_base_tool, BASE_FRAME)
+        self.recorder.write_joints(JOINTS_TOPIC, stamp_s, q_rad, qd_rad_s)
+        self.recorder.write_joints(COMMAND_TOPIC, stamp_s, q_command_rad)
+
+    def timing(self, stamp_s: float, stage_ms: dict[str, float], points: dict[str, int]) -> None:
+        """Per-frame stage timings (ms) and point counts."""
+        values = {f"{k}_ms": f"{v:.4f}" for k, v in stage_ms.items()}
+        values.update({f"{k}_points": str(v) for k, v in points.items()})
+        self.recorder.write_diagnostic(TIMING_TOPIC, stamp_s, "timing", "", values)
+
+    def safety(self, stamp_s: float, kind: str, detail: str, level: int = 1) -> None:
+        """A safety event: what the envelope clamped or refused."""
+        self.recorder.write_diagnostic(SAFETY_TOPIC, stamp_s, kind, detail, {"kind": kind}, level)
+
+    def close(self, summary: dict[str, str] | None = None) -> None:
+        """Write the end-of-run summary as metadata and finish the file."""
+        if summary:
+            self.recorder.add_metadata("follow.summary", summary)
+        self.recorder.close()

@@ -1,0 +1,99 @@
+"""Reading and writing trajectories: CSV ``t,x,y,z``, TUM text, or a PoseStamped topic of an MCAP."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from follow import rosmsg
+from follow.errors import RecordingError
+from follow.evaluate import Trajectory
+from follow.recording import REFERENCE_POSE_TOPIC, index_mcap, iter_messages
+
+RUN_TCP_TOPIC = "/follow/tcp_pose"
+
+
+def write_csv(path: str | Path, trajectory: Trajectory) -> None:
+    """Write ``t,x,y,z`` (seconds, metres) with a header row."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with open(p, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "x", "y", "z"])
+        for t, (x, y, z) in zip(trajectory.t_s, trajectory.p_m, strict=True):
+            w.writerow([f"{t:.6f}", f"{x:.6f}", f"{y:.6f}", f"{z:.6f}"])
+
+
+def _read_csv(path: Path) -> Trajectory:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        raise RecordingError(f"{path} is empty", "a reference CSV needs the header t,x,y,z and one row per sample")
+    header = [h.strip().lower() for h in rows[0]]
+    if header[:4] != ["t", "x", "y", "z"]:
+        raise RecordingError(f"{path}: expected the header t,x,y,z, found {','.join(rows[0])}",
+                             "write seconds and metres under the header t,x,y,z")
+    try:
+        data = np.array([[float(v) for v in r[:4]] for r in rows[1:] if r], dtype=np.float64).reshape(-1, 4)
+    except ValueError as exc:
+        raise RecordingError(f"{path}: a row is not numeric ({exc})", "every row needs four numbers t,x,y,z") from None
+    return Trajectory(data[:, 0], data[:, 1:4])
+
+
+def _read_tum(path: Path) -> Trajectory:
+    try:
+        data = np.loadtxt(path, comments="#", ndmin=2)
+    except ValueError as exc:
+        raise RecordingError(f"{path}: not TUM text ({exc})", "TUM rows are: t tx ty tz qx qy qz qw") from None
+    if data.shape[1] != 8:
+        raise RecordingError(f"{path}: TUM rows need 8 columns, found {data.shape[1]}", "t tx ty tz qx qy qz qw")
+    return Trajectory(data[:, 0], data[:, 1:4])
+
+
+def _read_mcap(path: Path, topic: str | None) -> Trajectory:
+    index = index_mcap(path)
+    poses = [t for t, s in index.topics.items() if s == rosmsg.POSE_STAMPED]
+    if topic is None:
+        for preferred in (REFERENCE_POSE_TOPIC, RUN_TCP_TOPIC):
+            if preferred in index.topics:
+                topic = preferred
+                break
+        else:
+            if len(poses) != 1:
+                raise RecordingError(f"{path} has {len(poses)} PoseStamped topics ({', '.join(poses) or 'none'})",
+                                     "name the one to use as reference (TOPIC) or give a CSV/TUM file")
+            topic = poses[0]
+    if index.topics.get(topic) != rosmsg.POSE_STAMPED:
+        raise RecordingError(f"{path} has no PoseStamped topic {topic}",
+                             f"PoseStamped topics found: {', '.join(poses) or 'none'}")
+    ts, ps = [], []
+    for _, _, _, msg in iter_messages(path, {topic}):
+        ts.append(rosmsg.stamp_of(msg))
+        ps.append(rosmsg.pose_position(msg))
+    if not ts:
+        raise RecordingError(f"{path}: topic {topic} holds no readable messages", "check the recording")
+    return Trajectory(np.array(ts), np.array(ps))
+
+
+def load_trajectory(path: str | Path, topic: str | None = None) -> Trajectory:
+    """Load a trajectory from CSV, TUM text or MCAP (a PoseStamped topic: the reference or the run's TCP)."""
+    p = Path(path)
+    if not p.is_file():
+        raise RecordingError(f"{p} does not exist", "check the path")
+    with open(p, "rb") as f:
+        head = f.read(8)
+    if head == b"\x89MCAP0\r\n":
+        return _read_mcap(p, topic)
+    if p.suffix.lower() == ".csv":
+        return _read_csv(p)
+    first = ""
+    with open(p, errors="replace") as f:
+        for line in f:
+            if line.strip() and not line.lstrip().startswith("#"):
+                first = line
+                break
+    if first.replace(" ", "").lower().startswith("t,x,y,z"):
+        return _read_csv(p)
+    return _read_tum(p)

@@ -181,6 +181,9 @@ class PlannerConfig:
     velocity_scaling: float = _f(1.0, gt=0.0, hi=1.0)
     acceleration_scaling: float = _f(1.0, gt=0.0, hi=1.0)
     max_jerk_rad_s3: float = _f(100.0, gt=0.0, hi=100000.0, unit="rad/s³")
+    waypoint_tolerance_rad: float = _f(0.01, gt=0.0, hi=1.0, unit="rad")
+    accel_margin: float = _f(0.8, gt=0.0, hi=1.0)
+    goal_extrapolation_s: float = _f(0.0, 0.0, 1.0, unit="s")
 
 
 # ---------------------------------------------------------------- robot
@@ -198,6 +201,8 @@ class RobotConfig:
     servoj_lookahead_s: float = _f(0.1, 0.03, 0.2, unit="s")
     servoj_gain: float = _f(300.0, 100.0, 2000.0)
     sim_latency_s: float = _f(0.0, 0.0, 0.5, unit="s")
+    q_min_deg: Vec6 | None = None
+    q_max_deg: Vec6 | None = None
 
 
 # ---------------------------------------------------------------- safety
@@ -214,6 +219,7 @@ class SafetyConfig:
     singularity_slow_from: float = _f(17.0, gt=1.0, hi=1e6)
     singularity_halt_at: float = _f(30.0, gt=1.0, hi=1e6)
     stale_target_s: float = _f(0.1, gt=0.0, hi=10.0, unit="s")
+    workspace_margin_m: float = _f(0.01, 0.0, 0.2, unit="m")
 
 
 # ---------------------------------------------------------------- run

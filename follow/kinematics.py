@@ -1,0 +1,376 @@
+"""Universal Robots arm kinematics from DH tables: FK, closed-form IK (all 8 branches), geometric Jacobian.
+
+Frames. Every pose here is in the **controller's base frame** — the frame the teach pendant shows and RTDE reports
+as ``actual_TCP_pose`` — and the tool frame is the flange (``tool0``, no TCP offset). A ROS URDF ``base_link``
+(ur_description) is this frame turned 180° about z: ``T_baselink_tool = Rz(π) · T_base_tool``, i.e. x and y flip
+sign and z is unchanged (:func:`base_to_ros_base_link`).
+
+DH convention (standard, as UR publishes it): ``A_i = Rz(θ_i) · Tz(d_i) · Tx(a_i) · Rx(α_i)``, ``T_base_tool =
+A_1 ⋯ A_6``. All six models share α = (90°, 0, 0, 90°, −90°, 0), a₁ = d₂ = d₃ = a₄ = a₅ = a₆ = 0, which is what
+the closed-form IK relies on (three parallel middle axes, non-spherical wrist: up to 8 solutions).
+
+The kernels are numba-compiled (``cache=True``: compiled once per machine, then loaded). :func:`warm_up` compiles
+them eagerly so that no JIT time lands in a latency figure. FK, Jacobian and IK each take about a microsecond per
+call from Python (``bench/planning.py`` measures them against numpy and pinocchio).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from follow.errors import ConfigError
+from follow.frames import FloatArray
+
+TWO_PI = 2.0 * math.pi
+_ALPHA_UR = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
+_SING_S5 = 1e-10  # |sin q5| below this is the wrist singularity: q6 is free and kept at the reference value
+
+
+# ---------------------------------------------------------------- kernels (numba)
+@numba.njit(cache=True)
+def _fk_kernel(d: FloatArray, a: FloatArray, alpha: FloatArray, q: FloatArray) -> FloatArray:  # pragma: no cover
+    T = np.eye(4)
+    for i in range(6):
+        ct, st = math.cos(q[i]), math.sin(q[i])
+        ca, sa = math.cos(alpha[i]), math.sin(alpha[i])
+        # A = Rz(θ) Tz(d) Tx(a) Rx(α)
+        A = np.array([[ct, -st * ca, st * sa, a[i] * ct],
+                      [st, ct * ca, -ct * sa, a[i] * st],
+                      [0.0, sa, ca, d[i]],
+                      [0.0, 0.0, 0.0, 1.0]])
+        T = T @ A
+    return T
+
+
+@numba.njit(cache=True)
+def _jacobian_kernel(d: FloatArray, a: FloatArray, alpha: FloatArray, q: FloatArray) -> FloatArray:  # pragma: no cover
+    origins = np.zeros((7, 3))
+    axes = np.zeros((7, 3))
+    T = np.eye(4)
+    axes[0, 2] = 1.0
+    for i in range(6):
+        ct, st = math.cos(q[i]), math.sin(q[i])
+        ca, sa = math.cos(alpha[i]), math.sin(alpha[i])
+        A = np.array([[ct, -st * ca, st * sa, a[i] * ct],
+                      [st, ct * ca, -ct * sa, a[i] * st],
+                      [0.0, sa, ca, d[i]],
+                      [0.0, 0.0, 0.0, 1.0]])
+        T = T @ A
+        origins[i + 1] = T[:3, 3]
+        axes[i + 1] = T[:3, 2]
+    J = np.zeros((6, 6))
+    p = origins[6]
+    for i in range(6):
+        z = axes[i]
+        r = p - origins[i]
+        J[0, i] = z[1] * r[2] - z[2] * r[1]
+        J[1, i] = z[2] * r[0] - z[0] * r[2]
+        J[2, i] = z[0] * r[1] - z[1] * r[0]
+        J[3, i] = z[0]
+        J[4, i] = z[1]
+        J[5, i] = z[2]
+    return J
+
+
+@numba.njit(cache=True)
+def _wrap(x: float) -> float:  # pragma: no cover
+    """Angle into (−π, π]."""
+    y = x - TWO_PI * math.floor((x + math.pi) / TWO_PI)
+    return math.pi if y <= -math.pi else y
+
+
+@numba.njit(cache=True)
+def _clamp_unit(x: float, tol: float) -> float:  # pragma: no cover
+    """Clamp into [−1, 1] when within ``tol`` of it; NaN marks 'no solution'."""
+    if x > 1.0:
+        return 1.0 if x <= 1.0 + tol else math.nan
+    if x < -1.0:
+        return -1.0 if x >= -1.0 - tol else math.nan
+    return x
+
+
+@numba.njit(cache=True)
+def _ik_kernel(d: FloatArray, a: FloatArray, T: FloatArray,
+               q6_ref: float) -> tuple[FloatArray, np.ndarray]:  # pragma: no cover
+    """All 8 branches; row k is valid where ``ok[k]``. Angles in (−π, π]."""
+    d1, a2, a3, d4, d5, d6 = d[0], a[1], a[2], d[3], d[4], d[5]
+    out = np.zeros((8, 6))
+    ok = np.zeros(8, dtype=np.bool_)
+    for r_ in range(4):
+        for c_ in range(4):
+            if not math.isfinite(T[r_, c_]):
+                return out, ok
+    px, py, pz = T[0, 3], T[1, 3], T[2, 3]
+    # wrist point o5 = p − d6·z6
+    o5x, o5y = px - d6 * T[0, 2], py - d6 * T[1, 2]
+    r = math.hypot(o5x, o5y)
+    if r < 1e-12:
+        return out, ok
+    s = _clamp_unit(d4 / r, 1e-12)
+    if math.isnan(s):
+        return out, ok
+    phi = math.atan2(o5y, o5x)
+    asn = math.asin(s)
+    for i1 in range(2):
+        t1 = phi + asn if i1 == 0 else phi + math.pi - asn
+        s1, c1 = math.sin(t1), math.cos(t1)
+        c5 = _clamp_unit((px * s1 - py * c1 - d4) / d6, 1e-10)
+        if math.isnan(c5):
+            continue
+        for i5 in range(2):
+            t5 = math.acos(c5) if i5 == 0 else -math.acos(c5)
+            s5 = math.sin(t5)
+            if abs(s5) < _SING_S5:
+                t6 = q6_ref
+            else:
+                wx = T[0, 0] * s1 - T[1, 0] * c1
+                wy = T[0, 1] * s1 - T[1, 1] * c1
+                t6 = math.atan2(-wy / s5, wx / s5)
+            s6, c6 = math.sin(t6), math.cos(t6)
+            # o4 = o5 + d5·(s6·x6 + c6·y6); x4 = c5c6·x6 − c5s6·y6 − s5·z6
+            o4x = o5x + d5 * (s6 * T[0, 0] + c6 * T[0, 1])
+            o4y = o5y + d5 * (s6 * T[1, 0] + c6 * T[1, 1])
+            o4z = pz - d6 * T[2, 2] + d5 * (s6 * T[2, 0] + c6 * T[2, 1])
+            x4x = c5 * c6 * T[0, 0] - c5 * s6 * T[0, 1] - s5 * T[0, 2]
+            x4y = c5 * c6 * T[1, 0] - c5 * s6 * T[1, 1] - s5 * T[1, 2]
+            x4z = c5 * c6 * T[2, 0] - c5 * s6 * T[2, 1] - s5 * T[2, 2]
+            X = c1 * o4x + s1 * o4y
+            Y = o4z - d1
+            t234 = math.atan2(x4z, c1 * x4x + s1 * x4y)
+            c3 = _clamp_unit((X * X + Y * Y - a2 * a2 - a3 * a3) / (2.0 * a2 * a3), 1e-10)
+            if math.isnan(c3):
+                continue
+            for i3 in range(2):
+                t3 = math.acos(c3) if i3 == 0 else -math.acos(c3)
+                s3 = math.sin(t3)
+                t2 = math.atan2(Y, X) - math.atan2(a3 * s3, a2 + a3 * c3)
+                t4 = t234 - t2 - t3
+                k = 4 * i1 + 2 * i5 + i3
+                out[k, 0] = _wrap(t1)
+                out[k, 1] = _wrap(t2)
+                out[k, 2] = _wrap(t3)
+                out[k, 3] = _wrap(t4)
+                out[k, 4] = _wrap(t5)
+                out[k, 5] = _wrap(t6)
+                ok[k] = True
+    return out, ok
+
+
+@numba.njit(cache=True)
+def _shift_into(q: float, ref: float, lo: float, hi: float) -> float:  # pragma: no cover
+    """``q + 2πk`` nearest ``ref`` inside [lo, hi]; NaN when none is."""
+    c = q + TWO_PI * math.floor((ref - q) / TWO_PI + 0.5)
+    if c > hi:
+        c -= TWO_PI
+    if c < lo:
+        c += TWO_PI
+    if c < lo or c > hi:
+        return math.nan
+    return c
+
+
+@numba.njit(cache=True)
+def _ik_limited_kernel(d: FloatArray, a: FloatArray, lo: FloatArray, hi: FloatArray, T: FloatArray,
+                       q_ref: FloatArray) -> tuple[FloatArray, np.ndarray]:  # pragma: no cover
+    """All branches, each joint shifted by 2πk to the value nearest ``q_ref`` inside the limits."""
+    sol, ok = _ik_kernel(d, a, T, q_ref[5])
+    for k in range(8):
+        if not ok[k]:
+            continue
+        for j in range(6):
+            v = _shift_into(sol[k, j], q_ref[j], lo[j], hi[j])
+            if math.isnan(v):
+                ok[k] = False
+                break
+            sol[k, j] = v
+    return sol, ok
+
+
+@numba.njit(cache=True)
+def _ik_nearest_kernel(d: FloatArray, a: FloatArray, lo: FloatArray, hi: FloatArray, T: FloatArray,
+                       q_ref: FloatArray) -> tuple[FloatArray, bool]:  # pragma: no cover
+    sol, ok = _ik_limited_kernel(d, a, lo, hi, T, q_ref)
+    best = -1
+    best_cost = math.inf
+    for k in range(8):
+        if not ok[k]:
+            continue
+        cost = 0.0
+        for j in range(6):
+            e = sol[k, j] - q_ref[j]
+            cost += e * e
+        if cost < best_cost:
+            best_cost = cost
+            best = k
+    if best < 0:
+        return np.zeros(6), False
+    return sol[best].copy(), True
+
+
+# ---------------------------------------------------------------- models
+@dataclass(frozen=True)
+class URModel:
+    """One UR arm: DH table, joint limits and joint speed limits.
+
+    Attributes:
+        name: "UR5", "UR10e", ….
+        d_m, a_m, alpha_rad: the DH table (6 each), metres / radians.
+        q_min_rad, q_max_rad: joint position limits (6 each), rad.
+        max_joint_speed_rad_s: per-joint speed limit (6), rad/s (the controller's nominal maxima).
+        reach_m: nominal reach (UR's data sheet), m.
+    """
+
+    name: str
+    d_m: tuple[float, ...]
+    a_m: tuple[float, ...]
+    alpha_rad: tuple[float, ...] = _ALPHA_UR
+    q_min_rad: tuple[float, ...] = (-TWO_PI,) * 6
+    q_max_rad: tuple[float, ...] = (TWO_PI,) * 6
+    max_joint_speed_rad_s: tuple[float, ...] = (math.pi,) * 6
+    reach_m: float = 0.85
+    _d: FloatArray = field(init=False, repr=False, compare=False)
+    _a: FloatArray = field(init=False, repr=False, compare=False)
+    _alpha: FloatArray = field(init=False, repr=False, compare=False)
+    _lo: FloatArray = field(init=False, repr=False, compare=False)
+    _hi: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for attr, src in (("_d", self.d_m), ("_a", self.a_m), ("_alpha", self.alpha_rad),
+                          ("_lo", self.q_min_rad), ("_hi", self.q_max_rad)):
+            arr = np.array(src, dtype=np.float64)
+            if arr.shape != (6,):
+                raise ConfigError(f"URModel {self.name}: {attr.strip('_')} needs 6 values, got {len(src)}",
+                                  "give one value per joint")
+            arr.setflags(write=False)
+            object.__setattr__(self, attr, arr)
+
+    @property
+    def q_min(self) -> FloatArray:
+        """Lower joint limits (6,), rad (read-only)."""
+        return self._lo
+
+    @property
+    def q_max(self) -> FloatArray:
+        """Upper joint limits (6,), rad (read-only)."""
+        return self._hi
+
+    def with_limits(self, q_min_rad: FloatArray | tuple[float, ...],
+                    q_max_rad: FloatArray | tuple[float, ...]) -> URModel:
+        """A copy with other joint position limits (rad)."""
+        return URModel(self.name, self.d_m, self.a_m, self.alpha_rad, tuple(map(float, q_min_rad)),
+                       tuple(map(float, q_max_rad)), self.max_joint_speed_rad_s, self.reach_m)
+
+    def fk(self, q_rad: FloatArray) -> FloatArray:
+        """Flange pose ``T_base_tool`` (4, 4) in the controller's base frame, metres, for joints ``q_rad`` (6,)."""
+        return _fk_kernel(self._d, self._a, self._alpha, np.asarray(q_rad, dtype=np.float64))  # type: ignore[no-any-return]
+
+    def jacobian(self, q_rad: FloatArray) -> FloatArray:
+        """Geometric Jacobian (6, 6) in the base frame: rows 0–2 flange linear velocity (m/s per rad/s),
+        rows 3–5 angular velocity (rad/s per rad/s)."""
+        return _jacobian_kernel(self._d, self._a, self._alpha, np.asarray(q_rad, dtype=np.float64))  # type: ignore[no-any-return]
+
+    def ik(self, T_base_tool: FloatArray, q_ref_rad: FloatArray | None = None) -> FloatArray:
+        """Every closed-form solution (n, 6), n ≤ 8, inside the joint limits, rad.
+
+        Each joint is the 2π-equivalent nearest ``q_ref_rad`` (default: zeros) inside the limits. At the wrist
+        singularity (q5 = 0 or π) q6 is free and set to ``q_ref_rad[5]``. A non-finite or unreachable pose gives
+        an empty (0, 6) array.
+        """
+        ref = np.zeros(6) if q_ref_rad is None else np.asarray(q_ref_rad, dtype=np.float64)
+        sol, ok = _ik_limited_kernel(self._d, self._a, self._lo, self._hi,
+                                     np.asarray(T_base_tool, dtype=np.float64), ref)
+        return sol[ok]  # type: ignore[no-any-return]
+
+    def ik_nearest(self, T_base_tool: FloatArray, q_ref_rad: FloatArray) -> FloatArray | None:
+        """The solution nearest ``q_ref_rad`` (least sum of squared joint differences) inside the limits, or None."""
+        q, ok = _ik_nearest_kernel(self._d, self._a, self._lo, self._hi,
+                                   np.asarray(T_base_tool, dtype=np.float64), np.asarray(q_ref_rad, dtype=np.float64))
+        return q if ok else None  # type: ignore[no-any-return]
+
+    def within_limits(self, q_rad: FloatArray, margin_rad: float = 0.0) -> bool:
+        """True when every joint is inside its limits shrunk by ``margin_rad``."""
+        q = np.asarray(q_rad, dtype=np.float64)
+        return bool(np.all(q >= self._lo + margin_rad) and np.all(q <= self._hi - margin_rad))
+
+    def to_pinocchio(self) -> tuple[object, object]:
+        """A pinocchio ``(model, data)`` built from the same DH table; its frame ``"tool0"`` is the flange."""
+        import pinocchio as pin
+
+        model = pin.Model()
+        parent = 0
+        placement = pin.SE3.Identity()
+        for i in range(6):
+            parent = model.addJoint(parent, pin.JointModelRZ(), placement, f"joint{i + 1}")
+            model.appendBodyToJoint(parent, pin.Inertia.Zero(), pin.SE3.Identity())
+            placement = _dh_se3(pin, self.d_m[i], self.a_m[i], self.alpha_rad[i])
+        model.lowerPositionLimit = self._lo.copy()
+        model.upperPositionLimit = self._hi.copy()
+        model.addFrame(pin.Frame("tool0", parent, 0, placement, pin.FrameType.OP_FRAME))
+        return model, model.createData()
+
+
+def _dh_se3(pin: object, d: float, a: float, alpha: float) -> object:
+    T = np.eye(4)
+    T[2, 3] = d
+    T[0, 3] = a
+    c, s = math.cos(alpha), math.sin(alpha)
+    T[1:3, 1:3] = [[c, -s], [s, c]]
+    return pin.SE3(T)  # type: ignore[attr-defined]
+
+
+# Published UR DH parameters (d, a in metres); speeds from UR's data sheets.
+_DEG = math.pi / 180.0
+UR3 = URModel("UR3", (0.1519, 0.0, 0.0, 0.11235, 0.08535, 0.0819), (0.0, -0.24365, -0.21325, 0.0, 0.0, 0.0),
+              max_joint_speed_rad_s=(math.pi,) * 3 + (2 * math.pi,) * 3, reach_m=0.5)
+UR5 = URModel("UR5", (0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823), (0.0, -0.425, -0.39225, 0.0, 0.0, 0.0),
+              reach_m=0.85)
+UR10 = URModel("UR10", (0.1273, 0.0, 0.0, 0.163941, 0.1157, 0.0922), (0.0, -0.612, -0.5723, 0.0, 0.0, 0.0),
+               max_joint_speed_rad_s=(120 * _DEG, 120 * _DEG) + (math.pi,) * 4, reach_m=1.3)
+UR3e = URModel("UR3e", (0.15185, 0.0, 0.0, 0.13105, 0.08535, 0.0921), (0.0, -0.24355, -0.2132, 0.0, 0.0, 0.0),
+               max_joint_speed_rad_s=(math.pi,) * 3 + (2 * math.pi,) * 3, reach_m=0.5)
+UR5e = URModel("UR5e", (0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996), (0.0, -0.425, -0.3922, 0.0, 0.0, 0.0),
+               reach_m=0.85)
+UR10e = URModel("UR10e", (0.1807, 0.0, 0.0, 0.17415, 0.11985, 0.11655), (0.0, -0.6127, -0.57155, 0.0, 0.0, 0.0),
+                max_joint_speed_rad_s=(120 * _DEG, 120 * _DEG) + (math.pi,) * 4, reach_m=1.3)
+
+MODELS: dict[str, URModel] = {m.name: m for m in (UR3, UR5, UR10, UR3e, UR5e, UR10e)}
+
+
+def model_by_name(name: str) -> URModel:
+    """The model called ``name`` ("UR5", "UR10e", …; case-insensitive); :class:`ConfigError` when unknown."""
+    for key, model in MODELS.items():
+        if key.lower() == name.strip().lower():
+            return model
+    raise ConfigError(f"unknown robot model {name!r}", f"use one of {', '.join(MODELS)}")
+
+
+_RZ_PI = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
+def base_to_ros_base_link(T_base_tool: FloatArray) -> FloatArray:
+    """A pose in the controller's base frame expressed in the ROS URDF ``base_link`` (180° about z)."""
+    return _RZ_PI @ np.asarray(T_base_tool, dtype=np.float64)  # type: ignore[no-any-return]
+
+
+def ros_base_link_to_base(T_baselink_tool: FloatArray) -> FloatArray:
+    """Inverse of :func:`base_to_ros_base_link` (the rotation is its own inverse)."""
+    return _RZ_PI @ np.asarray(T_baselink_tool, dtype=np.float64)  # type: ignore[no-any-return]
+
+
+def manipulability_condition(J: FloatArray) -> float:
+    """Condition number σ_max / σ_min of a Jacobian (inf when singular) — MoveIt Servo's singularity measure."""
+    s = np.linalg.svd(J, compute_uv=False)
+    return float(s[0] / s[-1]) if s[-1] > 0.0 else math.inf
+
+
+def warm_up() -> None:
+    """Compile (or load from cache) every kernel now, so that no JIT time lands in a timed loop."""
+    q = np.array([0.1, -1.2, 1.3, -1.5, -1.4, 0.2])
+    T = UR5.fk(q)
+    UR5.jacobian(q)
+    UR5.ik(T, q)
+    UR5.ik_nearest(T, q)

@@ -1,0 +1,331 @@
+"""The safety envelope every joint command passes, whatever the planner.
+
+Each control cycle :meth:`SafetyEnvelope.filter` turns the planner's setpoint into the command actually sent:
+
+1. a non-finite setpoint, or no fresh target for ``stale_target_s``, or a pose the workspace cannot reach: the arm
+   decelerates to rest within the acceleration limit (never a jump, never a NaN);
+2. the setpoint is clamped into the joint limits shrunk by ``joint_limit_margin_rad`` and its TCP into the workspace
+   box shrunk by ``workspace_margin_m``;
+3. the step toward it is scaled (direction kept) to the joint speed limits, a braking curve (so that the arm can
+   stop at the setpoint), the TCP speed cap and MoveIt Servo's singularity scaling (condition number of the
+   Jacobian: full speed below ``singularity_slow_from``, linearly down to a halt at ``singularity_halt_at``, only
+   when moving toward the singularity);
+4. the change of joint velocity is limited to the acceleration limit;
+5. last, a command whose TCP would leave the workspace box itself is refused (the previous command is held).
+
+Events are reported on their rising edge (the first cycle a kind becomes active), and counted per kind in
+:attr:`SafetyEnvelope.counts`. Pure: numpy and the kinematics only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from follow.errors import SafetyError
+from follow.frames import FloatArray
+from follow.kinematics import URModel
+from follow.profile import RobotConfig, SafetyConfig
+
+EVENT_KINDS = (
+    "nan_setpoint",
+    "stale_target_halt",
+    "joint_position_clamped",
+    "workspace",
+    "workspace_unreachable",
+    "joint_velocity_clamped",
+    "joint_accel_clamped",
+    "tcp_speed_clamped",
+    "singularity_slow",
+    "singularity_halt",
+)
+
+
+@dataclass
+class SafetyEvent:
+    """Something the envelope clamped or refused. ``kind`` is one of :data:`EVENT_KINDS`."""
+
+    kind: str
+    detail: str
+    t_s: float = 0.0
+
+
+@dataclass
+class SafetyDecision:
+    """What the envelope lets through this cycle.
+
+    Attributes:
+        q_command_rad: the joint command to send (6,), rad — always finite and inside the envelope.
+        events: kinds that became active this cycle.
+        halted: the arm is being brought to (or held at) rest: stale target, NaN setpoint, singularity halt.
+        speed_scale: the singularity speed scale in [0, 1] (0 when halted).
+    """
+
+    q_command_rad: FloatArray
+    events: list[SafetyEvent] = field(default_factory=list)
+    halted: bool = False
+    speed_scale: float = 1.0
+
+
+def joint_limits(robot: RobotConfig, model: URModel) -> tuple[FloatArray, FloatArray]:
+    """Joint position limits (rad): the profile's ``q_min_deg`` / ``q_max_deg`` where given, else the model's."""
+    lo = np.radians(robot.q_min_deg) if robot.q_min_deg is not None else model.q_min.copy()
+    hi = np.radians(robot.q_max_deg) if robot.q_max_deg is not None else model.q_max.copy()
+    lo = np.maximum(lo, model.q_min)
+    hi = np.minimum(hi, model.q_max)
+    if np.any(lo >= hi):
+        raise SafetyError(f"robot joint limits are empty: q_min_deg {np.degrees(lo).round(1).tolist()} ≥ "
+                          f"q_max_deg {np.degrees(hi).round(1).tolist()}", "fix robot.q_min_deg / robot.q_max_deg")
+    return lo, hi
+
+
+def model_with_robot_limits(robot: RobotConfig, model: URModel) -> URModel:
+    """``model`` restricted to the profile's joint limits (what IK must respect)."""
+    lo, hi = joint_limits(robot, model)
+    return model.with_limits(lo, hi)
+
+
+def joint_speed_limits(robot: RobotConfig, model: URModel) -> FloatArray:
+    """Per-joint speed limits (rad/s): the lower of the model's nominal maxima and ``robot.max_joint_speed_rad_s``."""
+    speeds: FloatArray = np.minimum(np.asarray(model.max_joint_speed_rad_s, dtype=np.float64),
+                                    robot.max_joint_speed_rad_s)
+    return speeds
+
+
+@numba.njit(cache=True)
+def _cond_kernel(J: FloatArray) -> float:  # pragma: no cover
+    s = np.linalg.svd(J)[1]
+    if s[-1] <= 0.0:
+        return math.inf
+    return float(s[0] / s[-1])
+
+
+def condition_number(J: FloatArray) -> float:
+    """σ_max / σ_min of a (6, 6) Jacobian (inf when singular)."""
+    return float(_cond_kernel(np.ascontiguousarray(J, dtype=np.float64)))
+
+
+class SafetyEnvelope:
+    """Filters joint setpoints into safe commands; see the module docstring for the order of checks.
+
+    Args:
+        config: the profile's safety section.
+        robot: the robot section (control period, joint speed / acceleration limits, joint limits).
+        model: the arm's kinematics.
+    """
+
+    def __init__(self, config: SafetyConfig, robot: RobotConfig, model: URModel) -> None:
+        self.config = config
+        self.robot = robot
+        self.model = model_with_robot_limits(robot, model)
+        self.dt_s = robot.control_period_s
+        lo, hi = joint_limits(robot, model)
+        margin = min(config.joint_limit_margin_rad, float(np.min(hi - lo)) / 4)
+        self.q_lo = lo + margin
+        self.q_hi = hi - margin
+        self.q_lo_hard = lo
+        self.q_hi_hard = hi
+        self.v_max_rad_s = joint_speed_limits(robot, model) * config.joint_velocity_fraction
+        self.a_max_rad_s2 = robot.max_joint_accel_rad_s2 * config.joint_accel_fraction
+        self.box_lo_m = np.asarray(config.workspace_min_m, dtype=np.float64)
+        self.box_hi_m = np.asarray(config.workspace_max_m, dtype=np.float64)
+        shrink = np.minimum(config.workspace_margin_m, (self.box_hi_m - self.box_lo_m) / 4)
+        self.inner_lo_m = self.box_lo_m + shrink
+        self.inner_hi_m = self.box_hi_m - shrink
+        self.counts: dict[str, int] = dict.fromkeys(EVENT_KINDS, 0)
+        self._active: set[str] = set()
+        self._q = np.zeros(6)
+        self._v = np.zeros(6)
+        self._t_s = 0.0
+        self._ready = False
+
+    # ------------------------------------------------------------ state
+    @property
+    def q_command_rad(self) -> FloatArray:
+        """The last command (6,), rad."""
+        return self._q.copy()
+
+    @property
+    def v_command_rad_s(self) -> FloatArray:
+        """The velocity of the last command (6,), rad/s."""
+        return self._v.copy()
+
+    def check_configuration(self, q_rad: FloatArray) -> None:
+        """Raise :class:`SafetyError` naming the violation when ``q_rad`` is outside the envelope."""
+        q = np.asarray(q_rad, dtype=np.float64)
+        if q.shape != (6,) or not np.all(np.isfinite(q)):
+            raise SafetyError(f"joint configuration {q.tolist()} is not 6 finite values", "check the robot state")
+        bad = np.flatnonzero((q < self.q_lo_hard) | (q > self.q_hi_hard))
+        if bad.size:
+            j = int(bad[0])
+            raise SafetyError(f"joint {j + 1} at {math.degrees(q[j]):.1f}° is outside its limits "
+                              f"[{math.degrees(self.q_lo_hard[j]):.1f}°, {math.degrees(self.q_hi_hard[j]):.1f}°]",
+                              "move the arm inside its joint limits (or widen robot.q_min_deg / q_max_deg)")
+        p = self.model.fk(q)[:3, 3]
+        if np.any(p < self.box_lo_m - 1e-9) or np.any(p > self.box_hi_m + 1e-9):
+            raise SafetyError(f"TCP {np.round(p, 3).tolist()} m is outside the workspace box "
+                              f"{list(self.config.workspace_min_m)} … {list(self.config.workspace_max_m)} m",
+                              "move the arm into the box or widen safety.workspace_min_m / workspace_max_m")
+
+    def reset(self, q_rad: FloatArray, t_s: float) -> None:
+        """Start from rest at ``q_rad`` (the robot's actual joints); :class:`SafetyError` if it is outside."""
+        self.check_configuration(q_rad)
+        self._q = np.array(q_rad, dtype=np.float64)
+        self._v = np.zeros(6)
+        self._t_s = t_s
+        self._active = set()
+        self._ready = True
+
+    # ------------------------------------------------------------ the filter
+    def _event(self, kind: str, detail: str, t_s: float, fired: list[SafetyEvent], now: set[str]) -> None:
+        now.add(kind)
+        self.counts[kind] += 1
+        if kind not in self._active:
+            fired.append(SafetyEvent(kind, detail, t_s))
+
+    def _inside_box(self, p: FloatArray, lo: FloatArray, hi: FloatArray) -> bool:
+        return bool(np.all(p >= lo) and np.all(p <= hi))
+
+    def filter(self, q_setpoint_rad: FloatArray, t_s: float, last_target_t_s: float | None) -> SafetyDecision:
+        """The command for this cycle from the planner's setpoint.
+
+        Args:
+            q_setpoint_rad: the planner's joint setpoint (6,), rad (may be anything, NaN included).
+            t_s: this cycle's time, s.
+            last_target_t_s: when the last fresh target was perceived (None: none yet), s.
+        """
+        if not self._ready:
+            raise SafetyError("the safety envelope was used before reset()", "call reset(q_actual, t) first")
+        cfg = self.config
+        dt = self.dt_s
+        fired: list[SafetyEvent] = []
+        now: set[str] = set()
+        q_set = np.asarray(q_setpoint_rad, dtype=np.float64)
+        target: FloatArray | None = None
+        halted = False
+        speed_scale = 1.0
+        if q_set.shape != (6,) or not np.all(np.isfinite(q_set)):
+            self._event("nan_setpoint", "non-finite setpoint: decelerating to rest", t_s, fired, now)
+            halted = True
+        elif last_target_t_s is None or t_s - last_target_t_s > cfg.stale_target_s:
+            age = "none yet" if last_target_t_s is None else f"{t_s - last_target_t_s:.3f} s old"
+            self._event("stale_target_halt", f"no fresh target ({age}): decelerating to rest", t_s, fired, now)
+            halted = True
+        else:
+            target = self._clamp_target(q_set, t_s, fired, now)
+            if target is None:
+                halted = True
+
+        if target is None:
+            v_des = np.zeros(6)
+            speed_scale = 0.0
+        else:
+            v_des, speed_scale = self._desired_velocity(target, t_s, fired, now)
+            if speed_scale == 0.0:
+                halted = True
+
+        # acceleration limit (direction of the change kept)
+        dv = v_des - self._v
+        ratio = float(np.max(np.abs(dv))) / (self.a_max_rad_s2 * dt)
+        if ratio > 1.0:
+            dv /= ratio
+            if not halted:
+                self._event("joint_accel_clamped", f"joint acceleration {ratio:.2f}× the limit scaled down",
+                            t_s, fired, now)
+        v_new = self._v + dv
+        q_new = self._q + v_new * dt
+        # the joint limits themselves are hard
+        if np.any(q_new < self.q_lo_hard) or np.any(q_new > self.q_hi_hard):
+            self._event("joint_position_clamped", "command at a hard joint limit: held", t_s, fired, now)
+            q_new = np.clip(q_new, self.q_lo_hard, self.q_hi_hard)
+            v_new = (q_new - self._q) / dt
+        p_new = self.model.fk(q_new)[:3, 3]
+        if not self._inside_box(p_new, self.box_lo_m, self.box_hi_m):
+            self._event("workspace", f"command TCP {np.round(p_new, 3).tolist()} m outside the box: held",
+                        t_s, fired, now)
+            q_new = self._q.copy()
+            v_new = np.zeros(6)
+        self._q = q_new
+        self._v = v_new
+        self._t_s = t_s
+        self._active = now
+        return SafetyDecision(q_new.copy(), fired, halted, speed_scale)
+
+    def _clamp_target(self, q_set: FloatArray, t_s: float, fired: list[SafetyEvent],
+                      now: set[str]) -> FloatArray | None:
+        """The setpoint inside the (shrunk) joint limits and workspace box; None when none is reachable."""
+        target = q_set
+        if np.any(q_set < self.q_lo) or np.any(q_set > self.q_hi):
+            j = int(np.argmax(np.maximum(self.q_lo - q_set, q_set - self.q_hi)))
+            self._event("joint_position_clamped", f"joint {j + 1} setpoint {math.degrees(q_set[j]):.1f}° clamped "
+                        "into its limits", t_s, fired, now)
+            target = np.clip(q_set, self.q_lo, self.q_hi)
+        T = self.model.fk(target)
+        p = T[:3, 3]
+        if not self._inside_box(p, self.inner_lo_m, self.inner_hi_m):
+            p_in = np.clip(p, self.inner_lo_m, self.inner_hi_m)
+            self._event("workspace", f"setpoint TCP {np.round(p, 3).tolist()} m clamped to "
+                        f"{np.round(p_in, 3).tolist()} m", t_s, fired, now)
+            T_in = T.copy()
+            T_in[:3, 3] = p_in
+            q_in = self.model.ik_nearest(T_in, target)
+            if q_in is None or np.any(q_in < self.q_lo) or np.any(q_in > self.q_hi):
+                self._event("workspace_unreachable", "clamped TCP has no IK inside the limits: decelerating",
+                            t_s, fired, now)
+                return None
+            target = q_in
+        return target
+
+    def _desired_velocity(self, target: FloatArray, t_s: float, fired: list[SafetyEvent],
+                          now: set[str]) -> tuple[FloatArray, float]:
+        """Velocity toward ``target`` under the speed caps, and the singularity scale."""
+        dt = self.dt_s
+        err = target - self._q
+        v_des = err / dt
+        mag = np.abs(v_des)
+        if not np.any(mag > 0.0):
+            return v_des, 1.0
+        a = self.a_max_rad_s2
+        # braking curve: the speed from which a discrete stop at `a` ends exactly at the target
+        v_brake = a * (np.sqrt(0.25 * dt * dt + 2.0 * np.abs(err) / a) - 0.5 * dt)
+        moving = mag > 0.0
+        scale_brake = float(np.min(v_brake[moving] / mag[moving]))
+        scale_speed = float(np.min(self.v_max_rad_s[moving] / mag[moving]))
+        scale = min(1.0, scale_brake, scale_speed)
+        if scale_speed < 1.0 and scale_speed <= scale_brake:
+            self._event("joint_velocity_clamped", f"joint speed {1 / scale_speed:.2f}× the limit scaled down",
+                        t_s, fired, now)
+        v_des = v_des * scale
+        J = self.model.jacobian(self._q)
+        v_tcp = float(np.linalg.norm(J[:3] @ v_des))
+        if v_tcp > self.config.max_tcp_speed_m_s:
+            self._event("tcp_speed_clamped", f"TCP speed {v_tcp:.3f} m/s capped at {self.config.max_tcp_speed_m_s} "
+                        "m/s", t_s, fired, now)
+            v_des = v_des * (self.config.max_tcp_speed_m_s / v_tcp)
+        speed_scale = self._singularity_scale(J, v_des, t_s, fired, now)
+        return v_des * speed_scale, speed_scale
+
+    def _singularity_scale(self, J: FloatArray, v_des: FloatArray, t_s: float, fired: list[SafetyEvent],
+                           now: set[str]) -> float:
+        cfg = self.config
+        cond = condition_number(J)
+        if cond <= cfg.singularity_slow_from:
+            return 1.0
+        step = v_des * self.dt_s
+        norm = float(np.max(np.abs(step)))
+        if norm <= 0.0:
+            return 1.0
+        probe = self._q + step * (1e-3 / norm)  # a 1 mrad probe along the motion
+        cond_ahead = condition_number(self.model.jacobian(probe))
+        if cond_ahead <= cond:
+            return 1.0  # moving away from the singularity: full speed
+        if cond >= cfg.singularity_halt_at:
+            self._event("singularity_halt", f"Jacobian condition number {cond:.1f} ≥ {cfg.singularity_halt_at}: "
+                        "halted", t_s, fired, now)
+            return 0.0
+        scale = (cfg.singularity_halt_at - cond) / (cfg.singularity_halt_at - cfg.singularity_slow_from)
+        self._event("singularity_slow", f"Jacobian condition number {cond:.1f}: speed × {scale:.2f}", t_s, fired, now)
+        return float(scale)

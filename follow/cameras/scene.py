@@ -5,7 +5,7 @@ The ray of pixel (u, v) is ``d = (sx, sy, 1)`` with ``sx = (u − cx)/fx``, ``sy
 parameter ``t`` lies at ``t·d`` and its depth (what a Kinect reports) is ``z = t``.
 
 The scene: a wall (a plane ~2.8 m away, turned 4° about the vertical), the floor 1.15 m below the camera, a desk
-(top 0.42 m below the camera, 1.30–1.65 m away) with a monitor on it, and a person standing behind the desk
+(top 0.42 m below the camera, 1.22–1.56 m away) with a monitor on it, a cabinet, and a person standing behind the desk
 (torso, shoulders, head, neck, legs, a hanging left arm). Those are static and rendered once per intrinsics (cached).
 The right arm reaches over the desk towards the camera and moves rigidly with the fingertip: the index finger
 (a capsule pointing at the camera, ~9° off its line of sight), the palm and the curled fingers (rotated ellipsoids),
@@ -16,7 +16,9 @@ end cap, ``tip = end_centre + radius · axis``. Because the finger points roughl
 of the person's nearest surface point (the exact nearest point of a tilted cap lies slightly off the apex), and every
 other surface of the person, the desk and the room is farther from the camera.
 
-Each frame, only the moving primitives are ray-cast, each restricted to its image-space bounding box.
+About 59k of the 217k pixels fall inside the thesis' depth crop (0.5–1.85 m), like the 55–60k points the thesis
+reports after cropping. Each frame, only the moving primitives are ray-cast, each restricted to its image-space
+bounding box.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ FINGER_LENGTH_M = 0.072
 #: Direction the index finger points (knuckle → tip), unit, optical frame: towards the camera, tilted left and up.
 FINGER_AXIS = tuple(float(c) for c in np.array([-0.12, -0.10, -1.0]) / np.linalg.norm([-0.12, -0.10, -1.0]))
 #: Fixed right shoulder (m); the upper arm joins it to the moving elbow.
-SHOULDER_M = (0.17, 0.05, 1.82)
+SHOULDER_M = (0.18, 0.05, 1.70)
 #: Wall: points p with n·p = offset (n unit, m).
 WALL_NORMAL = (math.sin(math.radians(4.0)), 0.0, math.cos(math.radians(4.0)))
 WALL_OFFSET_M = 2.8
@@ -229,18 +231,20 @@ def static_primitives() -> list[Primitive]:
         Plane(WALL_NORMAL, WALL_OFFSET_M),
         Plane((0.0, 1.0, 0.0), FLOOR_Y_M),
         # Desk top, two front legs, a monitor standing on it.
-        Box((-0.65, 0.42, 1.30), (0.75, 0.45, 1.65)),
-        Box((-0.65, 0.45, 1.30), (-0.61, FLOOR_Y_M, 1.34)),
-        Box((0.71, 0.45, 1.30), (0.75, FLOOR_Y_M, 1.34)),
-        Box((-0.60, 0.08, 1.45), (-0.26, 0.42, 1.49)),
+        Box((-0.65, 0.42, 1.22), (0.75, 0.45, 1.56)),
+        Box((-0.65, 0.45, 1.22), (-0.61, FLOOR_Y_M, 1.26)),
+        Box((0.71, 0.45, 1.22), (0.75, FLOOR_Y_M, 1.26)),
+        Box((-0.60, 0.08, 1.40), (-0.26, 0.42, 1.44)),
+        # A cabinet to the right, behind the desk.
+        Box((0.60, -0.45, 1.60), (0.95, 0.42, 1.90)),
         # The person behind the desk.
-        Ellipsoid((0.03, 0.36, 1.86), ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), (0.20, 0.36, 0.13)),
-        Ellipsoid((0.03, 0.08, 1.86), ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), (0.22, 0.07, 0.11)),
-        Capsule((0.03, -0.08, 1.87), (0.03, 0.02, 1.87), 0.05),
-        Sphere((0.03, -0.19, 1.87), 0.10),
-        Capsule((-0.17, 0.09, 1.86), (-0.21, 0.56, 1.84), 0.045),
-        Capsule((-0.06, 0.62, 1.87), (-0.08, FLOOR_Y_M - 0.05, 1.87), 0.07),
-        Capsule((0.12, 0.62, 1.87), (0.14, FLOOR_Y_M - 0.05, 1.87), 0.07),
+        Ellipsoid((0.03, 0.36, 1.73), ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), (0.21, 0.36, 0.13)),
+        Ellipsoid((0.03, 0.08, 1.73), ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), (0.23, 0.07, 0.11)),
+        Capsule((0.03, -0.08, 1.74), (0.03, 0.02, 1.74), 0.05),
+        Sphere((0.03, -0.19, 1.74), 0.10),
+        Capsule((-0.18, 0.09, 1.73), (-0.22, 0.56, 1.71), 0.045),
+        Capsule((-0.06, 0.62, 1.74), (-0.08, FLOOR_Y_M - 0.05, 1.74), 0.07),
+        Capsule((0.12, 0.62, 1.74), (0.14, FLOOR_Y_M - 0.05, 1.74), 0.07),
     ]
     return prims
 

@@ -88,6 +88,12 @@ class EngineCore:
         self.envelope.reset(q0, t_start_s)
         self.last_target_t_s: float | None = None
 
+    def warm_up(self, frame: DepthFrame) -> None:
+        """Run the compiled kernels once (perception on ``frame``, IK at the start pose) so no JIT time lands in
+        a latency figure; leaves the session state untouched."""
+        make_pipeline(self.profile.perception, frame.info).process(frame)
+        self.model.ik(self.T_start)
+
     def on_frame(self, frame: DepthFrame) -> FrameResult:
         """Perceive, map and hand the goal to the planner; times every stage (ms)."""
         t0 = self.timer()
@@ -226,6 +232,7 @@ def replay(profile: Profile, recording: str | Path, output: str | Path, *, force
                 t_first = frame.stamp_s
                 robot.reset(np.deg2rad(np.asarray(profile.robot.q_start_deg)), t_first)
                 core = EngineCore(profile, camera.info, robot.state().q_rad, t_first)
+                core.warm_up(frame)
             while robot.state().t_s + robot.control_period_s <= frame.stamp_s + 1e-9:
                 cycle_once()
             _pace(profile.run.rate, wall_start, frame.stamp_s - t_first)

@@ -30,8 +30,9 @@ def plot_axes(reference: Trajectory, robot: Trajectory, evaluation: Evaluation, 
         ax.set_ylabel(f"{name.upper()} (m)")
         ax.set_title(f"{name.upper()}: {acc}, RMSE {score.rmse_mm:.2f} mm", fontsize=10, loc="left")
         ax.grid(True, alpha=0.3)
-        pad = max(0.005, 0.1 * float(np.ptp(reference.p_m[:, i])))
-        ax.set_ylim(float(np.min(reference.p_m[:, i])) - pad, float(np.max(reference.p_m[:, i])) + pad)
+        both = np.concatenate([reference.p_m[:, i], robot.p_m[rmask, i]])
+        pad = max(0.005, 0.05 * float(np.ptp(both)))
+        ax.set_ylim(float(np.min(both)) - pad, float(np.max(both)) + pad)
     axs[0].legend(loc="upper right")
     axs[-1].set_xlabel("time (s)")
     lag = f", lag {evaluation.lag_s * 1000:.1f} ms" if evaluation.lag_s is not None else ""

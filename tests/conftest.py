@@ -1,0 +1,51 @@
+"""Shared fixtures: the CLI runner, the shared data folder, a short synthetic recording."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+
+REPO = Path(__file__).resolve().parent.parent
+SHARED_DATA = REPO.parent / "shared" / "data"
+
+
+def shared_data(*parts: str) -> Path:
+    """A path under ../shared/data, skipping the test when the folder is absent (a user's clone has none)."""
+    path = SHARED_DATA.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"{path} is not present (the shared data folder only exists in the lab checkout)")
+    return path
+
+
+def run_cli(*args: str, expect: int = 0) -> Any:
+    """Invoke the app in-process; assert the exit code; return the result."""
+    result = CliRunner().invoke(app, list(args), catch_exceptions=False)
+    assert result.exit_code == expect, result.output
+    return result
+
+
+def run_cli_json(*args: str) -> Any:
+    """Invoke with --json and parse stdout."""
+    return json.loads(run_cli(*args, "--json").stdout)
+
+
+def run_follow(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    """Run the real `follow` entry point in a subprocess (exit codes and stderr as a user sees them)."""
+    return subprocess.run([sys.executable, "-m", "cli.main", *args], capture_output=True, text=True, timeout=timeout,
+                          cwd=REPO)
+
+
+@pytest.fixture(scope="session")
+def short_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 3 s synthetic lissajous recording (+ its .ref.csv)."""
+    out = tmp_path_factory.mktemp("rec") / "liss.mcap"
+    run_cli("record", "--scenario", "lissajous", "--duration", "3", "-o", str(out))
+    return out

@@ -67,7 +67,7 @@ def test_gaussian_sigma_grows_with_depth_squared() -> None:
     clean, _ = _clean_m()
     noisy = render_frame(NOISY, 0.0).depth_m()
     calm = ~_edge_mask(clean, grow=2) & np.isfinite(noisy)
-    for lo_m, hi_m in [(1.44, 1.50), (2.6, 2.9)]:
+    for lo_m, hi_m in [(1.395, 1.405), (1.595, 1.605), (2.6, 2.9)]:  # monitor, cabinet, wall
         sel = calm & (clean >= lo_m) & (clean < hi_m)
         assert sel.sum() > 2000
         resid_m = (noisy - clean)[sel]

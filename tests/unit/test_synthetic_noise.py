@@ -71,10 +71,11 @@ def test_gaussian_sigma_grows_with_depth_squared() -> None:
         sel = calm & (clean >= lo_m) & (clean < hi_m)
         assert sel.sum() > 2000
         resid_m = (noisy - clean)[sel]
-        robust_sigma_m = 1.4826 * np.median(np.abs(resid_m - np.median(resid_m)))
         z_m = float(clean[sel].mean())
         expected_m = np.hypot(0.0015 * z_m**2, 0.001 / np.sqrt(12.0))  # plus millimetre quantisation
-        assert robust_sigma_m == pytest.approx(expected_m, rel=0.12)
+        # Outliers (speckles, stray flying pixels) removed at 5 σ; a Gaussian loses ~0.01 % of its spread there.
+        robust_sigma_m = float(resid_m[np.abs(resid_m) < 5 * expected_m].std())
+        assert robust_sigma_m == pytest.approx(expected_m, rel=0.05)
 
 
 def test_flying_pixels_lie_between_foreground_and_background_at_edges() -> None:

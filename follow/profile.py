@@ -41,7 +41,8 @@ def _f(default: Any, lo: float | None = None, hi: float | None = None, *, gt: fl
 Vec3 = tuple[float, float, float]
 Vec6 = tuple[float, float, float, float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
-Mat4 = tuple[tuple[float, float, float, float], tuple[float, float, float, float], tuple[float, float, float, float], tuple[float, float, float, float]]
+Row4 = tuple[float, float, float, float]
+Mat4 = tuple[Row4, Row4, Row4, Row4]
 
 
 # ---------------------------------------------------------------- camera
@@ -203,6 +204,12 @@ class RobotConfig:
     sim_latency_s: float = _f(0.0, 0.0, 0.5, unit="s")
     q_min_deg: Vec6 | None = None
     q_max_deg: Vec6 | None = None
+    # rtde backend (host: "HOST" or "rtde://HOST"; the ports are UR's fixed 29999 / 30003 / 30004)
+    rtde_frequency_hz: float | None = _f(None, gt=0.0, hi=500.0, unit="Hz")  # None: 500 e-Series, 125 CB3
+    rtde_watchdog_hz: float = _f(20.0, 1.0, 500.0, unit="Hz")  # the program stops after 1/f s without a command
+    rtde_connect_timeout_s: float = _f(2.0, gt=0.0, hi=60.0, unit="s")
+    rtde_data_timeout_s: float = _f(0.05, gt=0.0, hi=5.0, unit="s")  # no fresh RTDE package this long: error
+    rtde_servo_stop_accel_m_s2: float = _f(10.0, gt=0.0, hi=40.0, unit="m/s²")
 
 
 # ---------------------------------------------------------------- safety

@@ -1,0 +1,452 @@
+"""The real-time control loop: state → planner → safety envelope → robot, once per control period.
+
+It runs in its own process by default (``mode="process"``) so that Python work elsewhere (perception, recording,
+the live panel) cannot hold the GIL across a 2 ms period: ``bench/control_loop.py`` measures a thread-mode loop
+at ≈ 5–8 ms periods next to a CPU-bound perception thread (the GIL switch interval is 5 ms) and the process-mode loop
+at the nominal period. ``mode="thread"`` remains for the simulator and tests.
+
+Every cycle the loop reads the robot state, takes the newest goal from a shared "latest goal" slot, asks the planner
+for a setpoint, passes it through the envelope, sends the envelope's command, and appends one fixed-width row to a
+bounded shared ring (the recorder drains it). Envelope events are sent when their set changes. On a stop request,
+any exception, a robot fault or (optionally) a halt lasting ``halt_stop_s``, the robot is stopped and closed in
+``finally``; the outcome comes back as a :class:`LoopResult` whose error is the original FollowError class.
+
+Times given to and logged by the loop are host ``time.monotonic()`` seconds (one clock for every process of the
+machine); ``robot_t_s`` is the controller's own clock.
+
+Plug-in objects (built inside the loop by picklable factories, e.g. ``functools.partial`` of module functions):
+
+* ``robot_factory() -> Robot`` (``functools.partial(follow.robots.open_robot, profile.robot)``)
+* ``planner_factory(state) -> planner`` with ``set_goal(T_base_tool (4,4) | None, t_s)`` and
+  ``update(q_actual_rad, t_s) -> q_set (6,)``
+* ``envelope_factory(state) -> envelope`` with ``filter(q_set, t_s, last_target_t_s) -> decision`` having
+  ``q_command_rad``, ``events`` (objects with ``kind`` / ``detail``, or strings) and ``halted``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import multiprocessing as mp
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from multiprocessing.context import BaseContext
+from typing import Any, Literal, Protocol
+
+import numpy as np
+
+from follow import errors
+from follow.errors import DeviceError, FollowError
+from follow.frames import FloatArray
+from follow.robots.base import Robot, RobotState
+
+log = logging.getLogger(__name__)
+
+# Columns of one log row (fixed width, float64).
+COLUMNS: tuple[str, ...] = (
+    "t_s", "robot_t_s", "period_s", "busy_s",
+    *(f"q_actual_rad_{i}" for i in range(6)), *(f"q_command_rad_{i}" for i in range(6)),
+    "tcp_x_m", "tcp_y_m", "tcp_z_m", "tcp_qx", "tcp_qy", "tcp_qz", "tcp_qw",
+    "safety_mode", "runtime_state", "halted", "goal_t_s",
+)
+WIDTH = len(COLUMNS)
+COL = {name: i for i, name in enumerate(COLUMNS)}
+
+
+class Planner(Protocol):
+    """What the loop needs from a planner (see follow.planning.Planner)."""
+
+    def set_goal(self, T_base_tool_goal: FloatArray | None, t_s: float) -> None: ...
+
+    def update(self, q_actual_rad: FloatArray, t_s: float) -> FloatArray: ...
+
+
+class Envelope(Protocol):
+    """What the loop needs from a safety envelope (see follow.safety.SafetyEnvelope)."""
+
+    def filter(self, q_setpoint_rad: FloatArray, t_s: float, last_target_t_s: float | None) -> Any: ...
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """What the loop runs; every callable must be picklable for ``mode="process"``.
+
+    Attributes:
+        robot_factory: opens the robot (inside the loop's process).
+        planner_factory: builds the planner from the first state.
+        envelope_factory: builds the envelope from the first state.
+        halt_stop_s: end the loop when the envelope has halted this long (None: keep holding).
+        max_s: end the loop after this long (None: until stopped).
+    """
+
+    robot_factory: Callable[[], Robot]
+    planner_factory: Callable[[RobotState], Planner]
+    envelope_factory: Callable[[RobotState], Envelope]
+    halt_stop_s: float | None = None
+    max_s: float | None = None
+
+
+@dataclass
+class LoopEvent:
+    """Envelope or robot events that became active at ``t_s`` (host monotonic s)."""
+
+    t_s: float
+    kinds: list[str]
+    details: list[str] = field(default_factory=list)
+
+
+@dataclass
+class LoopResult:
+    """How the loop ended.
+
+    Attributes:
+        reason: "stopped" (requested), "halted" (envelope halt beyond halt_stop_s), "finished" (max_s) or "error".
+        error: the FollowError that ended it, reconstructed with its class, or None.
+        cycles: control cycles run.
+        missed_cycles: periods the robot's pacing lost (overruns), as the backend counts them.
+        stop_sent_t_s: host monotonic time the stop was sent (None when the robot never opened).
+        fault_t_s: host monotonic time of the cycle that raised (None without an error).
+    """
+
+    reason: str
+    error: FollowError | None = None
+    cycles: int = 0
+    missed_cycles: int = 0
+    stop_sent_t_s: float | None = None
+    fault_t_s: float | None = None
+
+    def raise_for_error(self) -> None:
+        """Raise the error that ended the loop, if any."""
+        if self.error is not None:
+            raise self.error
+
+
+@dataclass
+class LoopLog:
+    """Rows drained from the ring: ``rows`` (n, WIDTH) in :data:`COLUMNS` order; ``dropped`` rows lost to overflow."""
+
+    rows: FloatArray
+    dropped: int = 0
+
+    def column(self, name: str) -> FloatArray:
+        """One column by name."""
+        return np.asarray(self.rows[:, COL[name]])
+
+    @property
+    def q_actual_rad(self) -> FloatArray:
+        return np.asarray(self.rows[:, COL["q_actual_rad_0"]:COL["q_actual_rad_0"] + 6])
+
+    @property
+    def q_command_rad(self) -> FloatArray:
+        return np.asarray(self.rows[:, COL["q_command_rad_0"]:COL["q_command_rad_0"] + 6])
+
+
+# ---------------------------------------------------------------------- shared primitives
+class GoalSlot:
+    """The latest goal, written by perception and read by the loop; shared across threads and processes.
+
+    Layout: [sequence, has_pose, t_s, T (16, row-major)].
+    """
+
+    def __init__(self, ctx: BaseContext) -> None:
+        self._arr = ctx.Array("d", 19)
+
+    def put(self, T_base_tool: FloatArray | None, t_s: float) -> None:
+        """Publish a goal pose (4, 4) perceived at ``t_s`` (host monotonic s); None: no fresh target."""
+        with self._arr.get_lock():
+            a = self._arr
+            a[1] = 0.0 if T_base_tool is None else 1.0
+            a[2] = t_s
+            if T_base_tool is not None:
+                a[3:19] = np.asarray(T_base_tool, dtype=float).reshape(16).tolist()
+            a[0] = a[0] + 1.0
+
+    def take(self, last_seq: float) -> tuple[float, FloatArray | None, float] | None:
+        """(sequence, pose or None, t_s) when a goal newer than ``last_seq`` is there, else None."""
+        if self._arr[0] == last_seq:  # unlocked peek: a torn read only delays by one cycle
+            return None
+        with self._arr.get_lock():
+            seq, has, t_s = self._arr[0], self._arr[1], self._arr[2]
+            T = np.array(self._arr[3:19]).reshape(4, 4) if has else None
+        return seq, T, t_s
+
+
+class LogRing:
+    """A bounded single-producer / single-consumer ring of fixed-width float64 rows in shared memory."""
+
+    def __init__(self, ctx: BaseContext, rows: int) -> None:
+        self.capacity = rows
+        self._data = ctx.Array("d", rows * WIDTH, lock=False)
+        self._head = ctx.Value("q", 0, lock=False)
+        self._tail = 0
+        self._view: FloatArray | None = None
+
+    def _rows(self) -> FloatArray:
+        if self._view is None:
+            self._view = np.frombuffer(self._data, dtype=np.float64).reshape(self.capacity, WIDTH)  # type: ignore[call-overload]
+        return self._view
+
+    def push(self, row: FloatArray) -> None:
+        """Append one row (producer side)."""
+        head = int(self._head.value)
+        self._rows()[head % self.capacity] = row
+        self._head.value = head + 1
+
+    def drain(self) -> LoopLog:
+        """Every row since the last drain (consumer side)."""
+        head = int(self._head.value)
+        dropped = max(0, head - self._tail - self.capacity)
+        start = self._tail + dropped
+        idx = np.arange(start, head) % self.capacity
+        rows = self._rows()[idx].copy()
+        self._tail = head
+        return LoopLog(rows=rows, dropped=dropped)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_view"] = None
+        return state
+
+
+# ---------------------------------------------------------------------- the loop body
+def _quat_xyzw(R: FloatArray) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w) of a 3×3 rotation matrix."""
+    w = np.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
+    x = np.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2.0
+    y = np.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2.0
+    z = np.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2.0
+    x = float(np.copysign(x, R[2, 1] - R[1, 2]))
+    y = float(np.copysign(y, R[0, 2] - R[2, 0]))
+    z = float(np.copysign(z, R[1, 0] - R[0, 1]))
+    return x, y, z, float(w)
+
+
+def _event_kinds(events: Any) -> tuple[list[str], list[str]]:
+    kinds, details = [], []
+    for e in events or ():
+        kinds.append(str(getattr(e, "kind", e)))
+        details.append(str(getattr(e, "detail", "")))
+    return kinds, details
+
+
+def _error_payload(exc: BaseException) -> tuple[str, str, str]:
+    if isinstance(exc, FollowError):
+        return type(exc).__name__, exc.what, exc.fix
+    if isinstance(exc, KeyboardInterrupt):
+        return "DeviceError", "the control loop was interrupted", ""
+    return "DeviceError", f"the control loop failed: {type(exc).__name__}: {exc}", "this is a bug: report it"
+
+
+def _rebuild_error(payload: tuple[str, str, str] | None) -> FollowError | None:
+    if payload is None:
+        return None
+    name, what, fix = payload
+    cls = getattr(errors, name, DeviceError)
+    if not (isinstance(cls, type) and issubclass(cls, FollowError)):
+        cls = DeviceError
+    return cls(what, fix)
+
+
+def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any) -> None:
+    """The loop body (thread or process): runs until ``stop`` is set or something fails; reports on ``out``."""
+    robot: Robot | None = None
+    reason, error, fault_t = "stopped", None, None
+    cycles, stop_sent = 0, None
+    try:
+        robot = spec.robot_factory()
+        state = robot.state()
+        planner = spec.planner_factory(state)
+        envelope = spec.envelope_factory(state)
+        period_s = robot.control_period_s
+        out.put(("ready", {"control_period_s": period_s, "q_rad": [float(v) for v in state.q_rad]}))
+        t_start = prev_t = time.monotonic()
+        fault_t = None
+        last_seq, last_target_t, goal_t = 0.0, None, float("nan")
+        halted_since: float | None = None
+        active: tuple[str, ...] = ()
+        row = np.zeros(WIDTH)
+        while not stop.is_set():
+            t = time.monotonic()
+            got = goal.take(last_seq)
+            if got is not None:
+                last_seq, T_goal, goal_t = got
+                planner.set_goal(T_goal, goal_t)
+                if T_goal is not None:
+                    last_target_t = goal_t
+            q_set = planner.update(state.q_rad, t)
+            decision = envelope.filter(q_set, t, last_target_t)
+            sent = robot.command(decision.q_command_rad)
+            kinds, details = _event_kinds(decision.events)
+            if tuple(kinds) != active and kinds:
+                out.put(("event", LoopEvent(t, kinds, details)))
+            active = tuple(kinds)
+            T = state.T_base_tool
+            row[0:4] = (t, state.t_s, t - prev_t, time.monotonic() - t)
+            row[4:10] = state.q_rad
+            row[10:16] = sent
+            row[16:19] = T[:3, 3]
+            row[19:23] = _quat_xyzw(T[:3, :3])
+            row[23:27] = (state.safety_mode, state.runtime_state, float(bool(decision.halted)), goal_t)
+            ring.push(row)
+            prev_t = t
+            cycles += 1
+            if decision.halted:
+                halted_since = t if halted_since is None else halted_since
+                if spec.halt_stop_s is not None and t - halted_since >= spec.halt_stop_s:
+                    reason = "halted"
+                    break
+            else:
+                halted_since = None
+            if spec.max_s is not None and t - t_start >= spec.max_s:
+                reason = "finished"
+                break
+            state = robot.wait_cycle()
+    except BaseException as exc:  # every failure ends in a stop; the parent re-raises the FollowError
+        reason, error, fault_t = "error", _error_payload(exc), time.monotonic()
+        if not isinstance(exc, FollowError):
+            log.exception("control loop failed")
+    finally:
+        missed = 0
+        if robot is not None:
+            stop_sent = time.monotonic()
+            with contextlib.suppress(Exception):
+                robot.stop()
+            missed = int(getattr(robot, "missed_cycles", 0))
+            with contextlib.suppress(Exception):
+                robot.close()
+        out.put(("done", {"reason": reason, "error": error, "cycles": cycles, "missed_cycles": missed,
+                          "stop_sent_t_s": stop_sent, "fault_t_s": fault_t if error else None}))
+
+
+def _process_main(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any) -> None:
+    import gc
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the engine, which requests the stop
+    gc.freeze()
+    run_loop(spec, goal, ring, stop, out)
+    if hasattr(out, "close"):
+        out.close()
+        out.join_thread()
+
+
+# ---------------------------------------------------------------------- the engine's handle
+class ControlLoop:
+    """Runs :func:`run_loop` in a process (default) or a thread; the engine's handle on it.
+
+    Use::
+
+        loop = ControlLoop(spec)
+        info = loop.start()                  # opens the robot inside the loop; raises its open error
+        loop.set_goal(T_base_tool, t_s)      # from perception, any thread; t_s = time.monotonic() of the frame
+        log = loop.drain()                   # rows for the recorder (call often: the ring is bounded)
+        for e in loop.events(): ...          # envelope events as they change
+        result = loop.poll()                 # None while running; the LoopResult once it ended
+        result = loop.stop()                 # request the stop, wait, return the LoopResult
+    """
+
+    def __init__(self, spec: LoopSpec, *, mode: Literal["process", "thread"] = "process", ring_rows: int = 65536,
+                 start_method: str = "spawn") -> None:
+        self.spec = spec
+        self.mode = mode
+        self._ctx: Any = mp.get_context(start_method)
+        self.goal = GoalSlot(self._ctx)
+        self.ring = LogRing(self._ctx, ring_rows)
+        self._stop = self._ctx.Event()
+        self._out: Any = self._ctx.Queue() if mode == "process" else queue.Queue()
+        self._runner: Any = None
+        self._events: list[LoopEvent] = []
+        self._result: LoopResult | None = None
+        self.info: dict[str, Any] = {}
+
+    def start(self, timeout_s: float = 60.0) -> dict[str, Any]:
+        """Start the loop; wait until the robot is open (returns its control period and joints) or raise."""
+        args = (self.spec, self.goal, self.ring, self._stop, self._out)
+        if self.mode == "process":
+            self._runner = self._ctx.Process(target=_process_main, args=args, name="follow-control", daemon=True)
+        else:
+            self._runner = threading.Thread(target=run_loop, args=args, name="follow-control", daemon=True)
+        self._runner.start()
+        deadline = time.monotonic() + timeout_s
+        while not self.info:
+            self._pump(block_s=0.05)
+            if self._result is not None:
+                self._join(5.0)
+                self._result.raise_for_error()
+                raise DeviceError("the control loop ended before it started", "see the log")
+            if time.monotonic() > deadline or (self.mode == "process" and not self._runner.is_alive()
+                                               and self._result is None and self._out.empty()):
+                self.stop()
+                raise DeviceError("the control loop did not start in time", "check the robot connection")
+        return self.info
+
+    def set_goal(self, T_base_tool: FloatArray | None, t_s: float) -> None:
+        """Publish the newest goal (thread-safe; the loop reads it at its next cycle)."""
+        self.goal.put(T_base_tool, t_s)
+
+    def drain(self) -> LoopLog:
+        """Rows logged since the previous drain."""
+        return self.ring.drain()
+
+    def events(self) -> list[LoopEvent]:
+        """Events received since the previous call."""
+        self._pump()
+        out, self._events = self._events, []
+        return out
+
+    def poll(self) -> LoopResult | None:
+        """The result once the loop ended (by itself or stopped), else None."""
+        self._pump()
+        return self._result
+
+    @property
+    def running(self) -> bool:
+        """True while the loop runs."""
+        return self.poll() is None and self._runner is not None
+
+    def stop(self, timeout_s: float = 15.0) -> LoopResult:
+        """Ask the loop to stop the robot and end; wait for it; return the result (errors are not raised)."""
+        self._stop.set()
+        deadline = time.monotonic() + timeout_s
+        while self._result is None and time.monotonic() < deadline:
+            self._pump(block_s=0.05)
+            if self._runner is None or (not self._runner.is_alive() and self._out.empty()):
+                break
+        self._pump()
+        self._join(max(0.1, deadline - time.monotonic()))
+        if self._result is None:
+            self._result = LoopResult("error", DeviceError("the control loop did not report how it ended",
+                                                           "check the robot: it may still hold its last target"))
+        return self._result
+
+    def __enter__(self) -> ControlLoop:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _join(self, timeout_s: float) -> None:
+        if self._runner is not None:
+            self._runner.join(timeout_s)
+            if self.mode == "process" and self._runner.is_alive():
+                self._runner.terminate()
+                self._runner.join(1.0)
+
+    def _pump(self, block_s: float = 0.0) -> None:
+        while True:
+            try:
+                kind, payload = self._out.get(timeout=block_s) if block_s else self._out.get_nowait()
+            except (queue.Empty, EOFError, OSError):
+                return
+            block_s = 0.0
+            if kind == "ready":
+                self.info = payload
+            elif kind == "event":
+                self._events.append(payload)
+            elif kind == "done":
+                self._result = LoopResult(reason=payload["reason"], error=_rebuild_error(payload["error"]),
+                                          cycles=payload["cycles"], missed_cycles=payload["missed_cycles"],
+                                          stop_sent_t_s=payload["stop_sent_t_s"], fault_t_s=payload["fault_t_s"])

@@ -37,13 +37,34 @@ TYPE_FORMATS: dict[str, str] = {
     "VECTOR6UINT32": "6I",
 }
 
-_VECTOR6D = ["target_q", "target_qd", "target_qdd", "target_current", "target_moment", "actual_q", "actual_qd", "actual_qdd", "actual_current", "actual_current_as_torque", "actual_moment", "joint_control_output", "actual_TCP_pose", "actual_TCP_speed", "actual_TCP_force", "target_TCP_pose", "target_TCP_speed", "joint_temperatures", "actual_joint_voltage", "ft_raw_wrench", "payload_inertia", "external_force_torque", "actual_current_window"]
+_VECTOR6D = [
+    "target_q", "target_qd", "target_qdd", "target_current", "target_moment", "actual_q", "actual_qd", "actual_qdd",
+    "actual_current", "actual_current_as_torque", "actual_moment", "joint_control_output", "actual_TCP_pose",
+    "actual_TCP_speed", "actual_TCP_force", "target_TCP_pose", "target_TCP_speed", "joint_temperatures",
+    "actual_joint_voltage", "ft_raw_wrench", "payload_inertia", "external_force_torque", "actual_current_window"
+]
 _VECTOR3D = ["actual_tool_accelerometer", "elbow_position", "elbow_velocity", "payload_cog"]
-_DOUBLE = ["timestamp", "actual_execution_time", "speed_scaling", "target_speed_fraction", "actual_momentum", "actual_main_voltage", "actual_robot_voltage", "actual_robot_current", "standard_analog_input0", "standard_analog_input1", "standard_analog_output0", "standard_analog_output1", "io_current", "tool_analog_input0", "tool_analog_input1", "tool_output_current", "tool_temperature", "tcp_force_scalar", "payload", "speed_slider_fraction", "standard_analog_output_0", "standard_analog_output_1", "joint_position_deviation_ratio", "collision_detection_ratio"]
+_DOUBLE = [
+    "timestamp", "actual_execution_time", "speed_scaling", "target_speed_fraction", "actual_momentum",
+    "actual_main_voltage", "actual_robot_voltage", "actual_robot_current", "standard_analog_input0",
+    "standard_analog_input1", "standard_analog_output0", "standard_analog_output1", "io_current",
+    "tool_analog_input0", "tool_analog_input1", "tool_output_current", "tool_temperature", "tcp_force_scalar",
+    "payload", "speed_slider_fraction", "standard_analog_output_0", "standard_analog_output_1",
+    "joint_position_deviation_ratio", "collision_detection_ratio"
+]
 _INT32 = ["robot_mode", "safety_mode", "safety_status", "tool_output_voltage"]
-_UINT32 = ["runtime_state", "robot_status_bits", "safety_status_bits", "analog_io_types", "tool_mode", "tool_analog_input_types", "output_bit_registers0_to_31", "output_bit_registers32_to_63", "input_bit_registers0_to_31", "input_bit_registers32_to_63", "speed_slider_mask", "euromap67_input_bits", "euromap67_output_bits", "script_control_line"]
+_UINT32 = [
+    "runtime_state", "robot_status_bits", "safety_status_bits", "analog_io_types", "tool_mode",
+    "tool_analog_input_types", "output_bit_registers0_to_31", "output_bit_registers32_to_63",
+    "input_bit_registers0_to_31", "input_bit_registers32_to_63", "speed_slider_mask", "euromap67_input_bits",
+    "euromap67_output_bits", "script_control_line"
+]
 _UINT64 = ["actual_digital_input_bits", "actual_digital_output_bits"]
-_UINT8 = ["standard_digital_output_mask", "standard_digital_output", "configurable_digital_output_mask", "configurable_digital_output", "tool_digital_output_mask", "tool_digital_output", "standard_analog_output_mask", "standard_analog_output_type", "tool_output_mode", "tool_digital_output0_mode", "tool_digital_output1_mode"]
+_UINT8 = [
+    "standard_digital_output_mask", "standard_digital_output", "configurable_digital_output_mask",
+    "configurable_digital_output", "tool_digital_output_mask", "tool_digital_output", "standard_analog_output_mask",
+    "standard_analog_output_type", "tool_output_mode", "tool_digital_output0_mode", "tool_digital_output1_mode"
+]
 
 FIELD_TYPES: dict[str, str] = {}
 for _names, _type in ((_VECTOR6D, "VECTOR6D"), (_VECTOR3D, "VECTOR3D"), (_DOUBLE, "DOUBLE"), (_INT32, "INT32"),

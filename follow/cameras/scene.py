@@ -12,9 +12,10 @@ The right arm reaches over the desk towards the camera and moves rigidly with th
 the thumb and the forearm (capsules). The upper arm is a capsule from the fixed shoulder to the moving elbow.
 
 **True fingertip**: the surface point at the end of the index finger along its axis, i.e. the apex of the capsule's
-end cap, ``tip = end_centre + radius · axis``. Because the finger points roughly at the camera, this is within ~2 mm
-of the person's nearest surface point (the exact nearest point of a tilted cap lies slightly off the apex), and every
-other surface of the person, the desk and the room is farther from the camera.
+end cap, ``tip = end_centre + radius · axis``. Because the finger points roughly at the camera, the nearest valid pixel
+of a clean render lies within 5 mm of it over every scenario (the nearest point of a tilted cap lies slightly off the
+apex, and pixels sample the surface ~3 mm apart at 1 m); every other surface of the person, the desk and the room is
+farther from the camera.
 
 About 59k of the 217k pixels fall inside the thesis' depth crop (0.5–1.85 m), like the 55–60k points the thesis
 reports after cropping. Each frame, only the moving primitives are ray-cast, each restricted to its image-space

@@ -51,6 +51,8 @@ def render_frame(config: CameraConfig, t_s: float) -> DepthFrame:
     ``round(t_s · fps_hz)``, so ``render_frame(c, k / c.fps_hz)`` equals the stream's frame k byte for byte.
     """
     _check(config)
+    if not (math.isfinite(t_s) and t_s >= 0.0):
+        raise ValueError(f"render_frame: t_s must be a finite time >= 0 s, got {t_s!r}")
     index = round(t_s * config.fps_hz)
     return _render(config, CameraInfo.kinect2_sd(), float(t_s), index)
 

@@ -44,14 +44,15 @@ def test_clean_fingertip_pixel_backprojects_to_true_tip(scenario: ScenarioName, 
     assert np.linalg.norm(centre - tip) < 0.001 + 0.75 * z_m / info.fx
 
 
-@pytest.mark.parametrize("t_s", [0.0, 6.0, 13.0, 20.0])
-def test_clean_nearest_point_is_the_fingertip(t_s: float) -> None:
-    frame = render_frame(CLEAN, t_s)
-    r = _ranges_m(frame.depth_m(), frame.info)
-    v, u = np.unravel_index(np.argmin(r), r.shape)
-    nearest = depth_to_points(frame.depth_m(), frame.info)[v, u]
-    assert frame.true_tip_m is not None
-    assert np.linalg.norm(nearest - frame.true_tip_m) < 0.003
+@pytest.mark.parametrize("scenario", list(SCENARIOS))
+def test_clean_nearest_point_is_the_fingertip(scenario: ScenarioName) -> None:
+    for t_s in np.arange(0.0, SCENARIOS[scenario].default_duration_s, 2.7):
+        frame = render_frame(dataclasses.replace(CLEAN, scenario=scenario), float(t_s))
+        r = _ranges_m(frame.depth_m(), frame.info)
+        v, u = np.unravel_index(np.argmin(r), r.shape)
+        nearest = depth_to_points(frame.depth_m(), frame.info)[v, u]
+        assert frame.true_tip_m is not None
+        assert np.linalg.norm(nearest - frame.true_tip_m) < 0.005
 
 
 def test_wall_and_floor_pixels_match_their_planes() -> None:
@@ -152,3 +153,8 @@ def test_rejects_other_camera_types_and_unknown_scenarios() -> None:
         open_synthetic(CameraConfig(type="mcap"))
     with pytest.raises(ConfigError, match="scenario"):
         render_frame(CameraConfig(scenario="circle"), 0.0)  # type: ignore[arg-type]
+
+
+def test_render_frame_rejects_negative_time() -> None:
+    with pytest.raises(ValueError, match="t_s"):
+        render_frame(CLEAN, -0.5)

@@ -18,8 +18,8 @@ from cli.render import (
     evaluation_table,
     print_json,
     progress_bar,
-    staged_progress,
     session_table,
+    staged_progress,
 )
 from follow import __version__
 from follow.errors import FollowError
@@ -53,7 +53,7 @@ def _root(
 def record_cmd(
     output: Annotated[Path, typer.Option("--output", "-o", help="The MCAP file to write.")],
     camera: Annotated[str, typer.Option("--camera", help="synthetic | kinect2 | realsense")] = "synthetic",
-    scenario: Annotated[str | None, typer.Option("--scenario", help="Synthetic motion: thesis-xyz, lissajous, steps, still.")] = None,
+    scenario: Annotated[str | None, typer.Option("--scenario", help="thesis-xyz, lissajous, steps, still.")] = None,
     duration: Annotated[float | None, typer.Option("--duration", help="Seconds to record (scenario default).")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Synthetic noise seed.")] = None,
     profile: ProfileOpt = "robust",
@@ -91,7 +91,7 @@ def replay_cmd(
     profile: ProfileOpt = "robust",
     overrides: SetOpt = None,
     rate: Annotated[float | None, typer.Option("--rate", help="0: as fast as possible (default); 1.0: real time.")] = None,
-    depth_topic: Annotated[str | None, typer.Option("--depth-topic", help="The depth Image topic when there are several.")] = None,
+    depth_topic: Annotated[str | None, typer.Option("--depth-topic", help="Depth Image topic (when several).")] = None,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
@@ -234,7 +234,7 @@ def main() -> None:
     except KeyboardInterrupt:
         err_console.print("interrupted")
         sys.exit(130)
-    except Exception as exc:  # noqa: BLE001 - the last line of defence: no traceback for users
+    except Exception as exc:
         if _state["debug"]:
             traceback.print_exc()
         err_console.print(f"[bold red]internal error:[/bold red] {type(exc).__name__}: {exc} — "

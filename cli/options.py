@@ -9,7 +9,8 @@ import typer
 from follow.profile import Profile, load_profile
 
 ProfileOpt = Annotated[str, typer.Option("--profile", "-p", help="Profile name (see `follow profiles list`) or YAML path.")]
-SetOpt = Annotated[list[str] | None, typer.Option("--set", help="Override a profile key: --set perception.sor.k=30 (repeatable).")]
+SetOpt = Annotated[list[str] | None,
+                   typer.Option("--set", help="Override a profile key: --set perception.sor.k=30 (repeatable).")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout instead of tables.")]
 ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite the output file if it exists.")]
 

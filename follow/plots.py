@@ -42,7 +42,8 @@ def plot_axes(reference: Trajectory, robot: Trajectory, evaluation: Evaluation, 
         out.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(out, dpi=110)
     except (OSError, ValueError) as exc:
-        raise RecordingError(f"cannot write the plot {out}: {exc}", "choose a writable path ending in .png, .pdf or .svg") from None
+        raise RecordingError(f"cannot write the plot {out}: {exc}",
+                             "choose a writable path ending in .png, .pdf or .svg") from None
     finally:
         plt.close(fig)
     return out

@@ -255,7 +255,8 @@ class Profile:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (lists for tuples), suitable for YAML/JSON."""
-        return _plain(dataclasses.asdict(self))
+        plain: dict[str, Any] = _plain(dataclasses.asdict(self))
+        return plain
 
     def to_yaml(self) -> str:
         """The resolved profile as YAML text (what recordings and runs store)."""
@@ -280,11 +281,11 @@ def _describe(tp: Any) -> str:
     if origin is Literal:
         return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
     if origin in (Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        return " or ".join(_describe(a) for a in args) + " or null"
+        options = [a for a in typing.get_args(tp) if a is not type(None)]
+        return " or ".join(_describe(a) for a in options) + " or null"
     if origin is tuple:
-        args = typing.get_args(tp)
-        return f"a list of {len(args)} × {_describe(args[0])}"
+        items = typing.get_args(tp)
+        return f"a list of {len(items)} × {_describe(items[0])}"
     if dataclasses.is_dataclass(tp):
         return "a mapping"
     return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(tp, str(tp))

@@ -96,7 +96,7 @@ class McapRecorder:
             self.message_count += 1
             now = time.monotonic()
             if now - self._last_flush >= self._flush_interval_s:
-                self._writer.flush()
+                self._writer.flush()  # type: ignore[no-untyped-call]
                 self._last_flush = now
         except OSError as exc:
             raise RecordingError(f"writing {self.path} failed: {exc.strerror}",
@@ -134,7 +134,7 @@ class McapRecorder:
             return
         self._closed = True
         try:
-            self._writer.finish()
+            self._writer.finish()  # type: ignore[no-untyped-call]
         finally:
             self._file.close()
 
@@ -307,7 +307,7 @@ def choose_depth_topic(index: McapIndex, path: Path, depth_topic: str | None) ->
         chosen = candidates[0]
     parent = chosen.rsplit("/", 1)[0]
     same_ns = [t for t in infos if t.rsplit("/", 1)[0] == parent]
-    info_topic = (same_ns or infos or [None])[0]
+    info_topic = (same_ns or infos)[0] if (same_ns or infos) else None
     return chosen, info_topic
 
 

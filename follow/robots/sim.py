@@ -30,7 +30,7 @@ class SimRobot:
         self._dt = float(config.control_period_s)
         self._vmax = float(config.max_joint_speed_rad_s)
         self._amax = float(config.max_joint_accel_rad_s2)
-        self._delay_cycles = int(round(config.sim_latency_s / self._dt))
+        self._delay_cycles = round(config.sim_latency_s / self._dt)
         self.reset(np.deg2rad(np.asarray(config.q_start_deg, dtype=np.float64)), 0.0)
 
     def reset(self, q_rad: FloatArray, t_s: float) -> None:

@@ -18,7 +18,7 @@ EPOCH_S = 1_765_000_000.0
 
 
 def _stamp(t_s: float) -> dict[str, int]:
-    ns = int(round(t_s * 1e9))
+    ns = round(t_s * 1e9)
     return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
 
 

@@ -36,7 +36,7 @@ def test_unknown_key_names_dotted_path_and_nearest() -> None:
     with pytest.raises(ConfigError) as e:
         profile_from_dict({"perception": {"sor": {"meank": 25}}})
     assert "perception.sor.meank" in str(e.value)
-    with pytest.raises(ConfigError, match="did you mean 'perception.sor'"):
+    with pytest.raises(ConfigError, match=r"did you mean 'perception\.sor'"):
         profile_from_dict({"perception": {"sro": {"k": 3}}})
 
 

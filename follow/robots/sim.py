@@ -1,7 +1,7 @@
 """A simulated UR arm: kinematic plant tracking servoJ setpoints within joint speed and acceleration limits.
 
 Each control period the plant moves every joint toward the latest setpoint as fast as its limits allow without
-overshooting (velocity bounded by ``max_joint_speed_rad_s``, by √(2·a·|error|) for braking, and by
+overshooting (velocity bounded by ``max_joint_speed_rad_s``, by the discrete-time braking speed √(2·a·|error|), and by
 error / period so a reachable setpoint is reached in one period, as servoJ with ``time = period`` does); the
 change of velocity per period is bounded by ``max_joint_accel_rad_s2``. An optional pure delay (``sim_latency_s``)
 models the controller's command-to-motion latency. Time is simulated: ``wait_cycle`` advances it by one period, so
@@ -76,8 +76,10 @@ class SimRobot:
         """Advance the plant by one control period and return the new state."""
         target = self._q if self._stopping else self._setpoint
         error = target - self._q
-        speed = np.minimum.reduce([np.full(6, self._vmax), np.sqrt(2.0 * self._amax * np.abs(error)),
-                                   np.abs(error) / self._dt])
+        # the fastest speed from which a discrete-time stop at amax still ends at the setpoint
+        a_dt = self._amax * self._dt
+        braking = a_dt * (np.sqrt(0.25 + 2.0 * np.abs(error) / (a_dt * self._dt)) - 0.5)
+        speed = np.minimum.reduce([np.full(6, self._vmax), braking, np.abs(error) / self._dt])
         v_des = np.sign(error) * speed
         if self._stopping:
             v_des = np.zeros(6)

@@ -28,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing as mp
+import os
 import queue
 import threading
 import time
@@ -321,11 +322,33 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any)
                           "stop_sent_t_s": stop_sent, "fault_t_s": fault_t if error else None}))
 
 
-def _process_main(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any) -> None:
+def set_realtime_priority(priority: int | None) -> str:
+    """Give the calling thread SCHED_FIFO ``priority`` (Linux, needs CAP_SYS_NICE); else try nice −10.
+
+    Returns what was obtained ("fifo 20", "nice -10" or "normal"); never raises.
+    """
+    if priority is None:
+        return "normal"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # type: ignore[attr-defined]
+        return f"fifo {priority}"
+    except (OSError, AttributeError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, -10)
+        return "nice -10"
+    except OSError:
+        return "normal"
+
+
+def _process_main(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
+                  realtime_priority: int | None) -> None:
     import gc
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the engine, which requests the stop
+    got = set_realtime_priority(realtime_priority)
+    log.info("control loop process: scheduling %s", got)
     gc.freeze()
     run_loop(spec, goal, ring, stop, out)
     if hasattr(out, "close"):
@@ -336,6 +359,10 @@ def _process_main(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out:
 # ---------------------------------------------------------------------- the engine's handle
 class ControlLoop:
     """Runs :func:`run_loop` in a process (default) or a thread; the engine's handle on it.
+
+    ``realtime_priority``: SCHED_FIFO priority of the loop process (falls back to nice −10, then normal); None
+    leaves the scheduling alone. It matters on a loaded machine: the loop sleeps most of each period and must run
+    the moment its deadline comes.
 
     Use::
 
@@ -349,9 +376,10 @@ class ControlLoop:
     """
 
     def __init__(self, spec: LoopSpec, *, mode: Literal["process", "thread"] = "process", ring_rows: int = 65536,
-                 start_method: str = "spawn") -> None:
+                 start_method: str = "spawn", realtime_priority: int | None = 20) -> None:
         self.spec = spec
         self.mode = mode
+        self.realtime_priority = realtime_priority
         self._ctx: Any = mp.get_context(start_method)
         self.goal = GoalSlot(self._ctx)
         self.ring = LogRing(self._ctx, ring_rows)
@@ -366,7 +394,8 @@ class ControlLoop:
         """Start the loop; wait until the robot is open (returns its control period and joints) or raise."""
         args = (self.spec, self.goal, self.ring, self._stop, self._out)
         if self.mode == "process":
-            self._runner = self._ctx.Process(target=_process_main, args=args, name="follow-control", daemon=True)
+            self._runner = self._ctx.Process(target=_process_main, args=(*args, self.realtime_priority),
+                                             name="follow-control", daemon=True)
         else:
             self._runner = threading.Thread(target=run_loop, args=args, name="follow-control", daemon=True)
         self._runner.start()

@@ -24,12 +24,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--remote-control", choices=("on", "off"), default="on")
     ap.add_argument("--registers-in-use", action="store_true", help="a fieldbus adapter holds the input registers")
     ap.add_argument("--protective-stop", action="store_true", help="start in protective stop")
-    ap.add_argument("--plant-hz", type=float, default=500.0)
+    ap.add_argument("--plant-hz", type=float, default=None, help="default: 500 (major ≥ 5), 125 (CB3)")
     ap.add_argument("--control-port", type=int, default=CONTROL_PORT)
     ap.add_argument("--log", type=Path, help="write the event log (JSON) here on exit")
     ap.add_argument("--script-out", type=Path, help="write the last uploaded URScript here")
     ap.add_argument("--faults", nargs="*", default=[], metavar="KIND[=ARG]@T",
                     help="drop|protective_stop|estop|stop_program|delay=S|stall, T s after the first servoJ")
+    ap.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO for the plant thread")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr,
@@ -37,8 +38,9 @@ def main(argv: list[str] | None = None) -> int:
     parts = [int(x) for x in args.version.split(".")] + [0, 0, 0]
     opt = Options(host=args.host, version=(parts[0], parts[1], parts[2], parts[3]),
                   remote_control=args.remote_control == "on", registers_in_use=args.registers_in_use,
-                  protective_stop=args.protective_stop, plant_hz=args.plant_hz, control_port=args.control_port,
-                  log_path=args.log, script_path=args.script_out, faults=[parse_fault(f) for f in args.faults])
+                  protective_stop=args.protective_stop, plant_hz=args.plant_hz or (500.0 if parts[0] >= 5 else 125.0), control_port=args.control_port,
+                  log_path=args.log, script_path=args.script_out, faults=[parse_fault(f) for f in args.faults],
+                  realtime=not args.no_realtime)
     ctl = FakeController(opt)
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import os
 import re
 import socket
 import struct
@@ -63,6 +64,7 @@ class Options:
     control_port: int = CONTROL_PORT
     log_path: Path | None = None
     script_path: Path | None = None
+    realtime: bool = True
     faults: list[tuple[str, float, float]] = field(default_factory=list)  # (kind, arg, at_s after first servoJ)
 
 
@@ -365,6 +367,9 @@ class FakeController:
             threading.Thread(target=self.inject, args=(kind, arg), daemon=True).start()
 
     def _tick_loop(self) -> None:
+        if self.opt.realtime:  # a real controller's servo thread is real-time; ask for it, ignore a refusal
+            with contextlib.suppress(OSError, AttributeError):
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
         dt_s = 1.0 / self.opt.plant_hz
         next_s = time.perf_counter()
         while not self._stop.is_set():

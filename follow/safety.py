@@ -6,8 +6,9 @@ Each control cycle :meth:`SafetyEnvelope.filter` turns the planner's setpoint in
    decelerates to rest within the acceleration limit (never a jump, never a NaN);
 2. the setpoint is clamped into the joint limits shrunk by ``joint_limit_margin_rad`` and its TCP into the workspace
    box shrunk by ``workspace_margin_m``;
-3. the step toward it is scaled (direction kept) to the joint speed limits, a braking curve (so that the arm can
-   stop at the setpoint), the TCP speed cap and MoveIt Servo's singularity scaling (condition number of the
+3. the velocity toward it — the setpoint's own velocity fed forward, plus closing the remaining gap no faster
+   than a braking curve allows (so that the arm can stop at the setpoint) — is scaled (direction kept) to the
+   joint speed limits, the TCP speed cap and MoveIt Servo's singularity scaling (condition number of the
    Jacobian: full speed below ``singularity_slow_from``, linearly down to a halt at ``singularity_halt_at``, only
    when moving toward the singularity);
 4. the change of joint velocity is limited to the acceleration limit;
@@ -36,6 +37,7 @@ EVENT_KINDS = (
     "joint_position_clamped",
     "workspace",
     "workspace_unreachable",
+    "workspace_hold",
     "joint_velocity_clamped",
     "joint_accel_clamped",
     "tcp_speed_clamped",
@@ -139,6 +141,7 @@ class SafetyEnvelope:
         self._active: set[str] = set()
         self._q = np.zeros(6)
         self._v = np.zeros(6)
+        self._q_set_prev: FloatArray | None = None
         self._t_s = 0.0
         self._ready = False
 
@@ -175,6 +178,7 @@ class SafetyEnvelope:
         self.check_configuration(q_rad)
         self._q = np.array(q_rad, dtype=np.float64)
         self._v = np.zeros(6)
+        self._q_set_prev = None
         self._t_s = t_s
         self._active = set()
         self._ready = True
@@ -220,6 +224,7 @@ class SafetyEnvelope:
                 halted = True
 
         if target is None:
+            self._q_set_prev = None
             v_des = np.zeros(6)
             speed_scale = 0.0
         else:
@@ -244,7 +249,7 @@ class SafetyEnvelope:
             v_new = (q_new - self._q) / dt
         p_new = self.model.fk(q_new)[:3, 3]
         if not self._inside_box(p_new, self.box_lo_m, self.box_hi_m):
-            self._event("workspace", f"command TCP {np.round(p_new, 3).tolist()} m outside the box: held",
+            self._event("workspace_hold", f"command TCP {np.round(p_new, 3).tolist()} m outside the box: held",
                         t_s, fired, now)
             q_new = self._q.copy()
             v_new = np.zeros(6)
@@ -281,24 +286,34 @@ class SafetyEnvelope:
 
     def _desired_velocity(self, target: FloatArray, t_s: float, fired: list[SafetyEvent],
                           now: set[str]) -> tuple[FloatArray, float]:
-        """Velocity toward ``target`` under the speed caps, and the singularity scale."""
+        """Velocity toward ``target`` under the speed caps, and the singularity scale.
+
+        The setpoint's own velocity (from the previous setpoint) is fed forward when it is a plausible velocity
+        (within the joint speed limits); what remains — the gap between the last command and the last setpoint —
+        is closed no faster than a braking curve allows, so a setpoint that stops is reached without overshoot and
+        a setpoint stream that already respects the limits passes unchanged.
+        """
         dt = self.dt_s
-        err = target - self._q
-        v_des = err / dt
+        v_set = np.zeros(6)
+        if self._q_set_prev is not None:
+            v_try = (target - self._q_set_prev) / dt
+            if np.all(np.abs(v_try) <= self.v_max_rad_s):
+                v_set = v_try
+        self._q_set_prev = target
+        gap = target - self._q - v_set * dt
+        a = self.a_max_rad_s2
+        # braking curve: the closing speed from which a discrete stop at `a` ends exactly on the setpoint
+        v_gap = np.sign(gap) * a * (np.sqrt(0.25 * dt * dt + 2.0 * np.abs(gap) / a) - 0.5 * dt)
+        v_des = v_set + np.where(np.abs(v_gap) * dt < np.abs(gap), v_gap, gap / dt)
         mag = np.abs(v_des)
         if not np.any(mag > 0.0):
             return v_des, 1.0
-        a = self.a_max_rad_s2
-        # braking curve: the speed from which a discrete stop at `a` ends exactly at the target
-        v_brake = a * (np.sqrt(0.25 * dt * dt + 2.0 * np.abs(err) / a) - 0.5 * dt)
         moving = mag > 0.0
-        scale_brake = float(np.min(v_brake[moving] / mag[moving]))
         scale_speed = float(np.min(self.v_max_rad_s[moving] / mag[moving]))
-        scale = min(1.0, scale_brake, scale_speed)
-        if scale_speed < 1.0 and scale_speed <= scale_brake:
+        if scale_speed < 1.0:
             self._event("joint_velocity_clamped", f"joint speed {1 / scale_speed:.2f}× the limit scaled down",
                         t_s, fired, now)
-        v_des = v_des * scale
+            v_des = v_des * scale_speed
         J = self.model.jacobian(self._q)
         v_tcp = float(np.linalg.norm(J[:3] @ v_des))
         if v_tcp > self.config.max_tcp_speed_m_s:

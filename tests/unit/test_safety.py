@@ -96,7 +96,7 @@ def test_stale_target_brings_the_arm_to_a_smooth_stop() -> None:
     fresh = [k < 400 for k in range(800)]
     cmds = run(env, [q_goal] * 800, fresh)
     assert_inside(cmds)
-    stale_from = 400 + int(round(SAFETY.stale_target_s / DT))
+    stale_from = 400 + round(SAFETY.stale_target_s / DT)
     v = np.diff(cmds, axis=0) / DT
     assert abs(v[stale_from - 2, 5]) > 0.5  # still moving just before the halt
     assert np.max(np.abs(v[-1])) == 0.0  # at rest afterwards

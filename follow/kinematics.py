@@ -361,10 +361,18 @@ def ros_base_link_to_base(T_baselink_tool: FloatArray) -> FloatArray:
     return _RZ_PI @ np.asarray(T_baselink_tool, dtype=np.float64)  # type: ignore[no-any-return]
 
 
+@numba.njit(cache=True)
+def _cond_kernel(J: FloatArray) -> float:  # pragma: no cover
+    s = np.linalg.svd(J)[1]
+    if s[-1] <= 0.0:
+        return math.inf
+    return float(s[0] / s[-1])
+
+
 def manipulability_condition(J: FloatArray) -> float:
-    """Condition number σ_max / σ_min of a Jacobian (inf when singular) — MoveIt Servo's singularity measure."""
-    s = np.linalg.svd(J, compute_uv=False)
-    return float(s[0] / s[-1]) if s[-1] > 0.0 else math.inf
+    """Condition number σ_max / σ_min of a (6, 6) Jacobian (inf when singular) — MoveIt Servo's singularity
+    measure (the linear rows in m, the angular in rad: the same mixed units MoveIt Servo uses)."""
+    return float(_cond_kernel(np.ascontiguousarray(J, dtype=np.float64)))
 
 
 def warm_up() -> None:
@@ -374,3 +382,4 @@ def warm_up() -> None:
     UR5.jacobian(q)
     UR5.ik(T, q)
     UR5.ik_nearest(T, q)
+    manipulability_condition(UR5.jacobian(q))

@@ -23,12 +23,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
 from follow.errors import SafetyError
 from follow.frames import FloatArray
-from follow.kinematics import URModel
+from follow.kinematics import URModel, manipulability_condition
 from follow.profile import RobotConfig, SafetyConfig
 
 EVENT_KINDS = (
@@ -97,17 +96,9 @@ def joint_speed_limits(robot: RobotConfig, model: URModel) -> FloatArray:
     return speeds
 
 
-@numba.njit(cache=True)
-def _cond_kernel(J: FloatArray) -> float:  # pragma: no cover
-    s = np.linalg.svd(J)[1]
-    if s[-1] <= 0.0:
-        return math.inf
-    return float(s[0] / s[-1])
-
-
 def condition_number(J: FloatArray) -> float:
-    """σ_max / σ_min of a (6, 6) Jacobian (inf when singular)."""
-    return float(_cond_kernel(np.ascontiguousarray(J, dtype=np.float64)))
+    """σ_max / σ_min of a (6, 6) Jacobian (inf when singular); see :func:`follow.kinematics.manipulability_condition`."""
+    return manipulability_condition(J)
 
 
 class SafetyEnvelope:

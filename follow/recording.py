@@ -10,21 +10,42 @@ the file and stop cleanly at the last complete record of a truncated file.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import logging
-import os
+import queue
+import shutil
+import struct
+import threading
 import time
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
+import zstandard
+from mcap.data_stream import RecordBuilder
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Header,
+    Message,
+    MessageIndex,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
 
 from follow import __version__, rosmsg
 from follow.errors import ConfigError, RecordingError
@@ -34,48 +55,352 @@ log = logging.getLogger(__name__)
 
 TRUE_TIP_TOPIC = "/follow/true_tip"
 REFERENCE_POSE_TOPIC = "/follow/reference_tcp_pose"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+DEFAULT_COMPRESSION_LEVEL = 3  # zstd level per chunk; see bench/recording.py for the size / time trade-off
+
+
+def _os_error_text(exc: OSError) -> str:
+    if exc.errno == errno.ENOSPC:
+        return "the disk is full (No space left on device)"
+    if exc.errno == errno.EFBIG:
+        return "the file size limit was reached (File too large)"
+    return exc.strerror or str(exc)
 
 
 def check_writable(path: Path, force: bool) -> None:
-    """Fail before any capture starts when ``path`` cannot be written (exists without force, bad directory)."""
+    """Fail before any capture starts when ``path`` cannot be written (exists without force, bad directory).
+
+    The check really opens the file (permission bits alone say nothing for root or on read-only mounts); a file it
+    had to create is removed again.
+    """
     if path.exists() and not force:
         raise RecordingError(f"{path} already exists", "pass --force to overwrite it, or choose another -o path")
+    if path.is_dir():
+        raise RecordingError(f"{path} is a directory", "give a file path for -o, e.g. rec.mcap")
     parent = path.parent if str(path.parent) else Path(".")
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise RecordingError(f"cannot create directory {parent}: {exc.strerror}", "choose a writable -o path") from None
-    if not os.access(parent, os.W_OK):
-        raise RecordingError(f"directory {parent} is not writable", "choose a writable -o path")
+    existed = path.exists()
+    try:
+        with open(path, "ab"):
+            pass
+    except OSError as exc:
+        raise RecordingError(f"cannot write {path}: {_os_error_text(exc)}", "choose a writable -o path") from None
+    if not existed:
+        path.unlink(missing_ok=True)
+
+
+def check_free_space(path: Path, needed_bytes: int) -> None:
+    """Fail before capture when the file system holding ``path`` has less than ``needed_bytes`` free."""
+    parent = path.parent if str(path.parent) else Path(".")
+    try:
+        free = shutil.disk_usage(parent).free
+    except OSError:
+        return  # cannot tell: the writer still reports a full disk clearly
+    if free < needed_bytes:
+        raise RecordingError(f"only {free / 1e6:.0f} MB free on the disk holding {path}, about "
+                             f"{needed_bytes / 1e6:.0f} MB needed", "free disk space, record less (--duration), "
+                             "or choose another -o path")
+
+
+def _end(builder: RecordBuilder) -> bytes:
+    """The builder's bytes (and a fresh, empty builder)."""
+    return bytes(builder.end())  # type: ignore[no-untyped-call]
+
+
+@dataclass
+class _ChunkTask:
+    """A closed chunk: its uncompressed records and message index, waiting to be compressed and written."""
+
+    data: bytes
+    start_ns: int
+    end_ns: int
+    index: dict[int, list[tuple[int, int]]]
+    holds_slot: bool
+
+
+@dataclass
+class _MetadataTask:
+    name: str
+    data: dict[str, str]
+
+
+class _ChunkedWriter:
+    """The MCAP writer behind :class:`McapRecorder`: zstd chunks compressed and written by one worker thread.
+
+    The caller appends messages to the open chunk (cheap: CDR bytes into a buffer); a chunk is closed when it
+    reaches ``chunk_size`` bytes or its first message is ``flush_interval_s`` old (the worker closes idle chunks
+    too), then compressed at ``level`` and written with its message index, in order, and pushed to the OS.
+    At most ``max_pending`` closed chunks wait; beyond that the caller blocks (a slow disk slows capture, it never
+    grows memory without bound). A write error is kept and raised by the caller's next call.
+    Schema and channel records go into the chunk that first uses them, so every complete chunk is readable alone.
+    """
+
+    def __init__(self, file: BinaryIO, *, chunk_size: int, level: int, flush_interval_s: float,
+                 max_pending: int = 4) -> None:
+        self._file = file
+        self._chunk_size = chunk_size
+        self._flush_interval_s = flush_interval_s
+        self._compressor = zstandard.ZstdCompressor(level=level)
+        self._lock = threading.Lock()
+        self._queue: queue.Queue[_ChunkTask | _MetadataTask | None] = queue.Queue()
+        self._slots = threading.Semaphore(max_pending)
+        self.error: OSError | None = None
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        self._counts: dict[int, int] = {}
+        self._message_count = 0
+        self._start_ns: int | None = None
+        self._end_ns = 0
+        self._chunk = RecordBuilder()
+        self._chunk_index: dict[int, list[tuple[int, int]]] = {}
+        self._chunk_start_ns = 0
+        self._chunk_end_ns = 0
+        self._chunk_opened_s: float | None = None
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._offset = 0
+        self._worker = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
+
+    def start(self, profile: str, library: str) -> None:
+        """Write the magic and the header record, and start the worker."""
+        rb = RecordBuilder()
+        Header(profile=profile, library=library).write(rb)
+        self._emit(MCAP_MAGIC + _end(rb))
+        self._file.flush()
+        self._worker.start()
+
+    # ---- caller side
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        """A new schema id; its record goes into the open chunk."""
+        with self._lock:
+            sid = len(self._schemas) + 1
+            schema = Schema(id=sid, name=name, encoding=encoding, data=data)
+            self._schemas[sid] = schema
+            schema.write(self._chunk)
+            return sid
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
+        """A new channel id; its record goes into the open chunk."""
+        with self._lock:
+            cid = len(self._channels) + 1
+            channel = Channel(id=cid, topic=topic, message_encoding=message_encoding, schema_id=schema_id, metadata={})
+            self._channels[cid] = channel
+            self._counts[cid] = 0
+            channel.write(self._chunk)
+            return cid
+
+    def add_message(self, channel_id: int, log_ns: int, data: bytes) -> None:
+        """Append one message to the open chunk; close the chunk when it is full or old."""
+        self._raise_if_failed()
+        now = time.monotonic()
+        with self._lock:
+            if self._chunk_opened_s is None:
+                self._chunk_opened_s = now
+                self._chunk_start_ns = self._chunk_end_ns = log_ns
+            self._chunk_start_ns = min(self._chunk_start_ns, log_ns)
+            self._chunk_end_ns = max(self._chunk_end_ns, log_ns)
+            self._chunk_index.setdefault(channel_id, []).append((log_ns, self._chunk.count))
+            Message(channel_id=channel_id, sequence=0, log_time=log_ns, publish_time=log_ns, data=data).write(self._chunk)
+            self._counts[channel_id] += 1
+            self._message_count += 1
+            self._start_ns = log_ns if self._start_ns is None else min(self._start_ns, log_ns)
+            self._end_ns = max(self._end_ns, log_ns)
+            due = self._chunk.count >= self._chunk_size or now - self._chunk_opened_s >= self._flush_interval_s
+        if due:
+            self.flush()
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """Queue a metadata record (written after the chunks queued before it)."""
+        self._raise_if_failed()
+        self._queue.put(_MetadataTask(name, dict(data)))
+
+    def flush(self) -> None:
+        """Close the open chunk (if it holds messages) and queue it; blocks while ``max_pending`` chunks wait."""
+        self._slots.acquire()
+        with self._lock:
+            task = self._take_chunk(holds_slot=True)
+            if task is not None:
+                self._queue.put(task)
+        if task is None:
+            self._slots.release()
+
+    def finish(self) -> None:
+        """Write the last chunk, wait for the worker, then the summary section and the footer."""
+        with self._lock:
+            task = self._take_chunk(holds_slot=False)
+            if task is not None:
+                self._queue.put(task)
+        self._queue.put(None)
+        self._worker.join()
+        self._raise_if_failed()
+        self._write_summary()
+
+    def abandon(self) -> None:
+        """Stop the worker without writing a summary (after an error)."""
+        self._queue.put(None)
+        if self._worker.is_alive():
+            self._worker.join()
+
+    def _raise_if_failed(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def _take_chunk(self, holds_slot: bool) -> _ChunkTask | None:
+        """The open chunk as a task, and a fresh empty chunk (call with the lock held)."""
+        if not self._chunk_index:
+            return None
+        task = _ChunkTask(_end(self._chunk), self._chunk_start_ns, self._chunk_end_ns, self._chunk_index, holds_slot)
+        self._chunk_index = {}
+        self._chunk_opened_s = None
+        return task
+
+    # ---- worker side
+    def _run(self) -> None:
+        while True:
+            try:
+                task = self._queue.get(timeout=self._flush_interval_s / 4)
+            except queue.Empty:
+                self._close_idle_chunk()
+                continue
+            if task is None:
+                return
+            try:
+                if self.error is None:
+                    self._write_task(task)
+            except OSError as exc:
+                self.error = exc
+            finally:
+                if isinstance(task, _ChunkTask) and task.holds_slot:
+                    self._slots.release()
+
+    def _close_idle_chunk(self) -> None:
+        with self._lock:
+            opened = self._chunk_opened_s
+            if opened is not None and time.monotonic() - opened >= self._flush_interval_s:
+                task = self._take_chunk(holds_slot=False)
+                if task is not None:
+                    self._queue.put(task)
+
+    def _emit(self, data: bytes) -> None:
+        self._file.write(data)
+        self._offset += len(data)
+
+    def _write_task(self, task: _ChunkTask | _MetadataTask) -> None:
+        rb = RecordBuilder()
+        if isinstance(task, _MetadataTask):
+            start = self._offset
+            Metadata(name=task.name, metadata=task.data).write(rb)
+            blob = _end(rb)
+            self._emit(blob)
+            self._metadata_indexes.append(MetadataIndex(offset=start, length=len(blob), name=task.name))
+            self._file.flush()
+            return
+        compressed = self._compressor.compress(task.data)
+        Chunk(compression="zstd", data=compressed, message_start_time=task.start_ns, message_end_time=task.end_ns,
+              uncompressed_crc=zlib.crc32(task.data), uncompressed_size=len(task.data)).write(rb)
+        chunk_start = self._offset
+        chunk_blob = _end(rb)
+        index_start = chunk_start + len(chunk_blob)
+        offsets: dict[int, int] = {}
+        for cid, entries in task.index.items():
+            offsets[cid] = index_start + rb.count
+            MessageIndex(channel_id=cid, records=entries).write(rb)
+        index_blob = _end(rb)
+        self._emit(chunk_blob)
+        self._emit(index_blob)
+        self._file.flush()  # to the OS: a killed process keeps every complete chunk
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=task.start_ns, message_end_time=task.end_ns, chunk_start_offset=chunk_start,
+            chunk_length=len(chunk_blob), message_index_offsets=offsets, message_index_length=len(index_blob),
+            compression="zstd", compressed_size=len(compressed), uncompressed_size=len(task.data)))
+
+    def _write_summary(self) -> None:
+        rb = RecordBuilder()
+        DataEnd(data_section_crc=0).write(rb)
+        self._emit(_end(rb))
+        summary_start = self._offset
+        groups: list[SummaryOffset] = []
+
+        def group(opcode: Opcode, records: list[Any]) -> None:
+            if not records:
+                return
+            begin = rb.count
+            for record in records:
+                record.write(rb)
+            groups.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + begin,
+                                        group_length=rb.count - begin))
+
+        stats = Statistics(message_count=self._message_count, schema_count=len(self._schemas),
+                           channel_count=len(self._channels), attachment_count=0,
+                           metadata_count=len(self._metadata_indexes), chunk_count=len(self._chunk_indexes),
+                           message_start_time=self._start_ns or 0, message_end_time=self._end_ns,
+                           channel_message_counts=dict(self._counts))
+        group(Opcode.SCHEMA, list(self._schemas.values()))
+        group(Opcode.CHANNEL, list(self._channels.values()))
+        group(Opcode.STATISTICS, [stats])
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.METADATA_INDEX, self._metadata_indexes)
+        offsets_start = summary_start + rb.count
+        for offset in groups:
+            offset.write(rb)
+        summary = _end(rb)
+        footer_head = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offsets_start)
+        crc = zlib.crc32(footer_head, zlib.crc32(summary))
+        self._emit(summary + footer_head + struct.pack("<I", crc) + MCAP_MAGIC)
+        self._file.flush()
 
 
 class McapRecorder:
     """Writes ROS 2 messages to an MCAP file (zstd chunks, flushed at least every ``flush_interval_s``).
 
+    Compression and disk writes run on a worker thread, so the caller pays only for serialisation; a disk error
+    (full disk, lost mount) surfaces as a :class:`RecordingError` from the next call, and what was written before it
+    stays readable (``follow replay`` reads up to the last complete chunk).
+
     Args:
         path: output file; refused when it exists unless ``force``.
         metadata: MCAP metadata records written at the start (name → string map).
-        flush_interval_s: longest time (wall clock) a message waits in an unwritten chunk.
+        flush_interval_s: longest time (wall clock, s) a message waits in an unwritten chunk.
+        chunk_size: uncompressed bytes after which a chunk is closed.
+        compression_level: zstd level of each chunk.
     """
 
     def __init__(self, path: str | Path, *, force: bool = False, metadata: dict[str, dict[str, str]] | None = None,
-                 flush_interval_s: float = 1.0, chunk_size: int = 4 * 1024 * 1024) -> None:
+                 flush_interval_s: float = 1.0, chunk_size: int = 4 * 1024 * 1024,
+                 compression_level: int = DEFAULT_COMPRESSION_LEVEL) -> None:
         self.path = Path(path)
         check_writable(self.path, force)
         try:
             self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         except OSError as exc:
-            raise RecordingError(f"cannot write {self.path}: {exc.strerror}", "choose a writable -o path") from None
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._writer.start(profile="ros2", library=f"follow {__version__}")
+            raise RecordingError(f"cannot write {self.path}: {_os_error_text(exc)}", "choose a writable -o path") from None
+        self._writer = _ChunkedWriter(self._file, chunk_size=chunk_size, level=compression_level,
+                                      flush_interval_s=flush_interval_s)
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
-        self._flush_interval_s = flush_interval_s
-        self._last_flush = time.monotonic()
         self._closed = False
+        self._failed = False
         self.message_count = 0
-        for name, data in (metadata or {}).items():
-            self._writer.add_metadata(name, data)
+        with self._guard():
+            self._writer.start(profile="ros2", library=f"follow {__version__}")
+            for name, data in (metadata or {}).items():
+                self._writer.add_metadata(name, data)
+
+    @contextlib.contextmanager
+    def _guard(self) -> Iterator[None]:
+        """Turn a disk error into one RecordingError (raised once; later calls are no-ops)."""
+        try:
+            yield
+        except OSError as exc:
+            self._failed = True
+            raise RecordingError(f"writing {self.path} failed: {_os_error_text(exc)}",
+                                 "free disk space or choose another -o path; what was written before the error "
+                                 "is readable (`follow replay` reads up to the last complete chunk)") from None
 
     def _channel(self, topic: str, typename: str) -> int:
         cid = self._channels.get(topic)
@@ -90,17 +415,13 @@ class McapRecorder:
 
     def write(self, topic: str, typename: str, msg: Any, stamp_s: float) -> None:
         """Write one message, logged at ``stamp_s`` (seconds, the recording's clock)."""
+        if self._failed:
+            return
         ns = max(0, round(stamp_s * 1e9))
-        try:
-            self._writer.add_message(self._channel(topic, typename), ns, rosmsg.serialize(msg, typename), ns)
-            self.message_count += 1
-            now = time.monotonic()
-            if now - self._last_flush >= self._flush_interval_s:
-                self._writer.flush()  # type: ignore[no-untyped-call]
-                self._last_flush = now
-        except OSError as exc:
-            raise RecordingError(f"writing {self.path} failed: {exc.strerror}",
-                                 "free disk space or choose another path; what was flushed so far is readable") from None
+        data = rosmsg.serialize(msg, typename)
+        with self._guard():
+            self._writer.add_message(self._channel(topic, typename), ns, data)
+        self.message_count += 1
 
     def write_depth(self, frame: DepthFrame, depth_topic: str, info_topic: str) -> None:
         """Write a depth image and its camera info at the frame's stamp."""
@@ -126,17 +447,32 @@ class McapRecorder:
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """Add an MCAP metadata record (e.g. the end-of-session summary)."""
-        self._writer.add_metadata(name, data)
+        if self._failed:
+            return
+        with self._guard():
+            self._writer.add_metadata(name, data)
+
+    def flush(self) -> None:
+        """Close the open chunk now (it reaches the disk as soon as the worker has compressed it)."""
+        if self._failed:
+            return
+        with self._guard():
+            self._writer.flush()
 
     def close(self) -> None:
-        """Finish the file (summary, indexes); safe to call twice."""
+        """Finish the file (summary, indexes); safe to call twice. After a disk error it only releases the file."""
         if self._closed:
             return
         self._closed = True
         try:
-            self._writer.finish()  # type: ignore[no-untyped-call]
+            if self._failed:
+                self._writer.abandon()
+            else:
+                with self._guard():
+                    self._writer.finish()
         finally:
-            self._file.close()
+            with contextlib.suppress(OSError):  # the buffered tail failed too; the error was raised already
+                self._file.close()
 
     def __enter__(self) -> McapRecorder:
         return self

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -14,11 +15,54 @@ from follow.errors import FollowError
 from follow.evaluate import Trajectory
 from follow.kinematics import model_by_name
 from follow.mapping import reference_positions
-from follow.profile import Profile
-from follow.recording import TRUE_TIP_TOPIC, McapRecorder, check_writable, session_metadata
+from follow.profile import CameraConfig, Profile
+from follow.recording import TRUE_TIP_TOPIC, McapRecorder, check_free_space, check_writable, session_metadata
 from follow.trajectories import write_csv
 
+log = logging.getLogger(__name__)
+
 Progress = Callable[[int, int], None]
+
+BYTES_PER_FRAME_ESTIMATE = 300_000  # a compressed 512×424 depth frame with its camera info, with margin
+UNBOUNDED_ESTIMATE_S = 10.0  # free space demanded up front when the session length is unknown (live camera)
+
+
+def expected_frames(camera: CameraConfig) -> int | None:
+    """Frames a session will hold when its length is known (synthetic scenario or ``duration_s``), else None."""
+    if camera.type == "synthetic":
+        from follow.cameras.synthetic import frame_count
+
+        return frame_count(camera)
+    if camera.duration_s is not None:
+        return int(camera.duration_s * camera.fps_hz) + 1
+    return None
+
+
+class RealtimePacer:
+    """Releases frames at their own clock: frame k waits until ``stamp_k − stamp_0`` s after the first one.
+
+    A frame the consumer is more than ``late_s`` late for is refused (a live camera would have overwritten it), and
+    counted in ``dropped``.
+    """
+
+    def __init__(self, late_s: float) -> None:
+        self.late_s = late_s
+        self.dropped = 0
+        self._origin: tuple[float, float] | None = None
+
+    def admit(self, stamp_s: float) -> bool:
+        """Sleep until the frame stamped ``stamp_s`` is due; False (and counted) when it is already too late."""
+        now = time.perf_counter()
+        if self._origin is None:
+            self._origin = (now, stamp_s)
+            return True
+        due = self._origin[0] + (stamp_s - self._origin[1])
+        if now > due + self.late_s:
+            self.dropped += 1
+            return False
+        if due > now:
+            time.sleep(due - now)
+        return True
 
 
 def reference_path_for(recording: str | Path) -> Path:
@@ -57,39 +101,60 @@ def record(profile: Profile, output: str | Path, *, force: bool = False, progres
 
     The reference is ``ref(t) = tcp_start + M · (tip(t) − tip(0))`` with tcp_start the FK of the profile's start
     joints and M the profile's mapping. Ctrl-C ends the recording cleanly: everything captured so far is kept.
+    An unwritable ``output`` or too little free disk space fails before the camera opens; a disk that fills up
+    during capture raises a :class:`RecordingError` and leaves a file readable up to its last complete chunk.
+    With ``camera.realtime`` frames are paced at their own clock and late ones are dropped; dropped frames (the
+    device's and the pacer's) are in the summary and in the ``follow.summary`` metadata.
     """
     out = Path(output)
     ref_path = reference_path_for(out)
-    check_writable(out, force)
-    camera = open_camera(profile.camera)
-    summary = RecordSummary(output=out, camera=profile.camera.type)
     cam = profile.camera
-    recorder = McapRecorder(out, force=force, metadata=session_metadata(
-        "recording", profile.to_yaml(), {"camera": cam.type, "scenario": cam.scenario if cam.type == "synthetic" else ""}))
+    check_writable(out, force)
+    n_expected = expected_frames(cam)
+    n_space = n_expected if n_expected is not None else int(UNBOUNDED_ESTIMATE_S * cam.fps_hz)
+    check_free_space(out, n_space * BYTES_PER_FRAME_ESTIMATE)
+    camera = open_camera(cam)
+    summary = RecordSummary(output=out, camera=cam.type)
+    try:
+        recorder = McapRecorder(out, force=force, metadata=session_metadata(
+            "recording", profile.to_yaml(),
+            {"camera": cam.type, "scenario": cam.scenario if cam.type == "synthetic" else ""}))
+    except BaseException:
+        camera.close()
+        raise
+    pacer = RealtimePacer(1.0 / cam.fps_hz) if cam.realtime else None
     stamps: list[float] = []
     tips: list[np.ndarray] = []
+    first_stamp_s: float | None = None
     wall0 = time.perf_counter()
     try:
         for frame in camera.frames():
+            if pacer is not None and not pacer.admit(frame.stamp_s):
+                continue
             recorder.write_depth(frame, cam.depth_topic_name, cam.info_topic_name)
             if frame.true_tip_m is not None:
                 recorder.write_point(TRUE_TIP_TOPIC, frame.stamp_s, frame.true_tip_m, frame.info.frame_id)
                 stamps.append(frame.stamp_s)
                 tips.append(np.asarray(frame.true_tip_m, dtype=np.float64))
+            if first_stamp_s is None:
+                first_stamp_s = frame.stamp_s
             summary.frames += 1
-            summary.duration_s = frame.stamp_s - (stamps[0] if stamps else 0.0)
+            summary.duration_s = frame.stamp_s - first_stamp_s
             if progress is not None:
-                progress(summary.frames, total_hint)
+                progress(summary.frames, total_hint or n_expected or 0)
     except KeyboardInterrupt:
         summary.stopped_by = "interrupted (Ctrl-C)"
     finally:
-        summary.dropped_frames = camera.dropped_frames
+        summary.dropped_frames = camera.dropped_frames + (pacer.dropped if pacer else 0)
         camera.close()
-        recorder.add_metadata("follow.summary", {"frames": str(summary.frames),
-                                                 "dropped_frames": str(summary.dropped_frames)})
+        recorder.add_metadata("follow.summary", {
+            "frames": str(summary.frames), "dropped_frames": str(summary.dropped_frames),
+            "duration_s": f"{summary.duration_s:.6f}", "stopped_by": summary.stopped_by})
         recorder.close()
         summary.wall_s = time.perf_counter() - wall0
         summary.bytes_written = out.stat().st_size if out.exists() else 0
+    if summary.dropped_frames:
+        log.warning("%s: %d camera frames were dropped (recorded %d)", out, summary.dropped_frames, summary.frames)
     if summary.frames == 0:
         raise FollowError(f"the {cam.type} camera produced no frames", "check the camera (or the scenario duration)")
     if tips:

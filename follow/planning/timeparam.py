@@ -43,9 +43,8 @@ class TimeParamPlanner:
     """
 
     def __init__(self, config: PlannerConfig, model: URModel, robot: RobotConfig, safety: SafetyConfig) -> None:
-        import toppra
-
-        toppra.setup_logging("WARNING")
+        # toppra warns on every start velocity outside its controllable set, which we handle (start from rest)
+        logging.getLogger("toppra").setLevel(logging.ERROR)
         self.config = config
         self.model = model_with_robot_limits(robot, model)
         self.dt_s = robot.control_period_s

@@ -6,23 +6,40 @@ its mean distance ≤ threshold. Non-finite points get distance 0 and are kept, 
 ROR: keep a point when at least ``min_neighbors`` OTHER points lie within ``radius`` (squared distance ≤ r²);
 non-finite points are removed.
 
-Squared distances are recomputed in float32 in FLANN's order (``dx² + dy² + dz²``), so threshold decisions match PCL's
-bit for bit; the neighbour search itself is scipy's exact kd-tree.
+Neighbour searches are exact (:mod:`follow.perception.grid`) and squared distances are float32 ``dx² + dy² + dz²``
+as FLANN computes them, so the decisions match PCL's.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from scipy.spatial import cKDTree
+from numba import njit
 
 from follow.frames import Float32Array
+from follow.perception import grid
 from follow.perception.cloud import BoolArray, as_points, finite_mask
 
 
-def _sq_dists_f32(pts: Float32Array, nbr: np.ndarray) -> Float32Array:
-    """float32 squared distances from every point to its neighbours ``nbr`` (N, K), as FLANN computes them."""
-    d = pts[nbr] - pts[:, None, :]
-    out: Float32Array = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
+@njit(cache=True, nogil=True)
+def _mean_knn_core(pts, k, cell):  # type: ignore[no-untyped-def]
+    sq = grid.knn_sq_dists(pts, cell, k + 1)
+    n = pts.shape[0]
+    out = np.zeros(n, np.float32)
+    for i in range(n):
+        acc = 0.0
+        # the query point itself comes first (distance 0); sqrt in double, as PCL
+        for j in range(1, k + 1):
+            if sq[i, j] < np.inf:
+                acc += math.sqrt(np.float64(sq[i, j]))
+        out[i] = np.float32(acc / k)
+    return out
+
+
+def _mean_knn_dists(pts: Float32Array, k: int, cell_m: float) -> Float32Array:
+    """PCL's per-point mean distance to the k nearest other points (float32, m)."""
+    out: Float32Array = _mean_knn_core(pts, k, cell_m)
     return out
 
 
@@ -41,14 +58,7 @@ def sor_mean_distances(cloud: Float32Array, k: int) -> tuple[Float32Array, BoolA
     n = len(good)
     if n == 0:
         return out, ok
-    kk = min(k + 1, n)
-    tree = cKDTree(good.astype(np.float64), balanced_tree=False, compact_nodes=False)
-    _, nbr = tree.query(good.astype(np.float64), k=kk)
-    nbr = np.asarray(nbr).reshape(n, kk)
-    sq = _sq_dists_f32(good, nbr)
-    # the query point itself comes first (distance 0); sqrt in double as PCL
-    mean_d = np.sqrt(sq[:, 1:].astype(np.float64)).sum(axis=1) / k
-    out[ok] = mean_d.astype(np.float32)
+    out[ok] = _mean_knn_dists(np.ascontiguousarray(good), k, grid.knn_cell_m(good, k))
     return out, ok
 
 
@@ -102,15 +112,9 @@ def radius_outlier_mask(cloud: Float32Array, radius_m: float, min_neighbors: int
     kk = min_neighbors + 1
     if kk > n:
         return keep
-    tree = cKDTree(good.astype(np.float64), balanced_tree=False, compact_nodes=False)
-    # a small margin on the bound: the decision itself is made on PCL's float32 squared distance below
-    _, nbr = tree.query(good.astype(np.float64), k=[kk], distance_upper_bound=radius_m * (1.0 + 1e-5) + 1e-9)
-    nbr = np.asarray(nbr).reshape(n)
-    found = nbr < n
-    last = np.where(found, nbr, 0)
-    d = good[last] - good
-    sq = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
-    keep[np.flatnonzero(ok)] = found & (sq.astype(np.float64) <= radius_m * radius_m)
+    good = np.ascontiguousarray(good)
+    counts = grid.radius_counts(good, float(radius_m), kk, grid.fit_cell(good, float(radius_m)))
+    keep[np.flatnonzero(ok)] = counts >= kk
     return keep
 
 

@@ -16,7 +16,7 @@ import numpy as np
 from follow.frames import CameraInfo, DepthFrame, Float32Array, FloatArray, depth_to_points
 from follow.perception import organized
 from follow.perception.cloud import crop_depth, finite_mask, raw_nearest
-from follow.perception.nearest import NearestResult, robust_nearest
+from follow.perception.nearest import NearestResult, confidence_of, robust_nearest
 from follow.perception.outliers import radius_outlier_mask, statistical_outlier_mask
 from follow.perception.voxel import voxel_grid
 from follow.profile import PerceptionConfig
@@ -79,7 +79,6 @@ class Pipeline:
         self.timer = timer
         self.keep_cloud = keep_cloud
         self._rays = organized.Rays.of(info)
-        self._prep: organized.Prepared | None = None
         if config.backend == "fast":
             organized.warm_up()
 
@@ -118,15 +117,17 @@ class Pipeline:
         depth = np.asarray(frame.depth)
         if depth.dtype not in (np.uint16, np.float32):
             depth = depth.astype(np.float32)
-        prep = organized.prepare(depth, frame.depth_unit_m, lo, hi, self._rays, self._prep)
-        self._prep = prep
+        prep = organized.prepare(depth, frame.depth_unit_m, lo, hi, self._rays)
         clock.lap("crop")
         points: dict[str, int] = {"input": depth.size}
         if c.crop.enabled:
             points["crop"] = prep.n_crop
-        raw = self._raw_from_index(frame, prep.raw_index)
+        rv, ru = organized.nearest_pixel(prep, self._rays, crop=False)
+        raw = organized.pixel_point(prep, self._rays, rv, ru) if rv >= 0 else None
         if c.nearest.method == "raw":
-            res = self._raw_choice_fast(prep)
+            v, u = organized.nearest_pixel(prep, self._rays, crop=True)
+            res = (NearestResult(organized.pixel_point(prep, self._rays, v, u), 1.0, 0) if v >= 0
+                   else NearestResult(None, 0.0, 0, "no valid points"))
         else:
             n = c.nearest
             sr = organized.robust_search(prep, self._rays, n.support_radius_m, n.min_support, n.min_support_fraction,
@@ -135,35 +136,11 @@ class Pipeline:
                 res = NearestResult(None, 0.0, sr.best_rejected_support,
                                     "no valid points" if prep.n_crop == 0 else "no point has enough support")
             else:
-                conf = min(1.0, sr.support / (2.0 * sr.required)) if sr.required > 0 else 1.0
+                conf = confidence_of(sr.support, sr.required)
                 res = (NearestResult(sr.point_m, conf, sr.support) if conf >= n.min_confidence
                        else NearestResult(None, conf, sr.support, "confidence below min_confidence"))
         clock.lap("nearest")
         return Detection(res.point_m, res.confidence if res.point_m is not None else 0.0, raw, points, ms, res.reason)
-
-    def _raw_from_index(self, frame: DepthFrame, index: int) -> FloatArray | None:
-        if index < 0:
-            return None
-        v, u = divmod(index, self.info.width)
-        z = float(np.asarray(frame.depth)[v, u]) * frame.depth_unit_m
-        return np.array([float(self._rays.rx[u]) * z, float(self._rays.ry[v]) * z, z])
-
-    def _raw_choice_fast(self, prep: organized.Prepared) -> NearestResult:
-        bmin = prep.block_min_r2
-        if prep.n_crop == 0 or not np.isfinite(bmin).any():
-            return NearestResult(None, 0.0, 0, "no valid points")
-        b = int(np.argmin(bmin))
-        nbx = (self.info.width + organized.BLOCK_PX - 1) // organized.BLOCK_PX
-        v0, u0 = (b // nbx) * organized.BLOCK_PX, (b % nbx) * organized.BLOCK_PX
-        tile = prep.z_m[v0 : v0 + organized.BLOCK_PX, u0 : u0 + organized.BLOCK_PX]
-        rx = self._rays.rx[u0 : u0 + tile.shape[1]]
-        ry = self._rays.ry[v0 : v0 + tile.shape[0]]
-        r2 = tile.astype(np.float64) ** 2 * (1.0 + rx[None, :] ** 2 + ry[:, None] ** 2)
-        r2[~np.isfinite(r2)] = np.inf
-        j = int(np.argmin(r2))
-        tv, tu = divmod(j, tile.shape[1])
-        z = float(tile[tv, tu])
-        return NearestResult(np.array([float(rx[tu]) * z, float(ry[tv]) * z, z]), 1.0, 0)
 
     def _process_cloud(self, frame: DepthFrame) -> Detection:
         c = self.config

@@ -173,7 +173,9 @@ class PlannerConfig:
 
     ``direct``: IK of the goal (nearest branch) as the setpoint. ``cartesian``: MoveIt computeCartesianPath
     semantics (``eef_step_m``, ``jump_threshold``). ``timeparam``: the same path time-parameterised (toppra).
-    ``servo``: online jerk-limited tracking (ruckig).
+    ``servo``: online jerk-limited tracking (ruckig). ``waypoint_tolerance_rad``: when ``cartesian`` moves on to the
+    next waypoint; ``accel_margin``: the fraction of the acceleration limit toppra plans with; ``goal_extrapolation_s``:
+    how long ``servo`` carries a goal on at its estimated velocity (0: it stops at each goal).
     """
 
     type: Literal["direct", "cartesian", "timeparam", "servo"] = "direct"

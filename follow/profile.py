@@ -66,6 +66,12 @@ class CameraConfig:
     pipeline: Literal["cpu", "opengl", "opencl", "cuda"] = "cpu"
     depth_topic_name: str = "/kinect2/sd/image_depth_rect"
     info_topic_name: str = "/kinect2/sd/camera_info"
+    # pace a recorded or synthetic stream at its own clock, dropping (and counting) frames the consumer is late for
+    realtime: bool = False
+    registered_color: bool = False  # kinect2: also record colour registered to the depth image
+    stream_width_px: int = _f(0, 0, 4096)  # realsense: depth stream size (0: the device's default)
+    stream_height_px: int = _f(0, 0, 4096)
+    timeout_s: float = _f(5.0, gt=0.0, hi=120.0, unit="s")  # live devices: no frame this long is an error
 
 
 # ---------------------------------------------------------------- perception

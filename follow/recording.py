@@ -561,7 +561,8 @@ def _stream_records(path: Path, index: McapIndex | None = None) -> Iterator[Any]
             except Exception as exc:
                 if index is not None:
                     index.truncated = True
-                log.warning("%s: stopped reading at a damaged or incomplete record (%s)", path, exc)
+                why = str(exc) or "the file ends inside a record: it was cut short"
+                log.warning("%s: stopped reading at a damaged or incomplete record (%s)", path, why)
                 return
             if isinstance(record, Schema):
                 schemas[record.id] = record

@@ -109,7 +109,9 @@ class LoopResult:
         cycles: control cycles run.
         missed_cycles: periods the robot's pacing lost (overruns), as the backend counts them.
         stop_sent_t_s: host monotonic time the stop was sent (None when the robot never opened).
-        fault_t_s: host monotonic time of the cycle that raised (None without an error).
+        fault_t_s: host monotonic time the loop caught the error (None without an error).
+        stopped_t_s: host monotonic time ``robot.stop()`` returned (the arm at rest or the wait given up).
+        closed_t_s: host monotonic time the robot was closed.
     """
 
     reason: str
@@ -118,6 +120,8 @@ class LoopResult:
     missed_cycles: int = 0
     stop_sent_t_s: float | None = None
     fault_t_s: float | None = None
+    stopped_t_s: float | None = None
+    closed_t_s: float | None = None
 
     def raise_for_error(self) -> None:
         """Raise the error that ended the loop, if any."""
@@ -251,9 +255,15 @@ def _rebuild_error(payload: tuple[str, str, str] | None) -> FollowError | None:
     return cls(what, fix)
 
 
-def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any) -> None:
-    """The loop body (thread or process): runs until ``stop`` is set or something fails; reports on ``out``."""
+def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
+             realtime_priority: int | None = None) -> None:
+    """The loop body (thread or process): runs until ``stop`` is set or something fails; reports on ``out``.
+
+    The calling thread gets ``realtime_priority`` after the first cycle (the robot's own threads, created while it
+    opened, keep the normal policy, so a busy-waiting client call cannot starve them) and loses it before the stop.
+    """
     robot: Robot | None = None
+    raised = False
     reason, error, fault_t = "stopped", None, None
     cycles, stop_sent = 0, None
     try:
@@ -305,21 +315,28 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any)
                 reason = "finished"
                 break
             state = robot.wait_cycle()
+            if cycles == 1 and realtime_priority is not None:
+                log.info("control loop thread: scheduling %s", set_realtime_priority(realtime_priority))
+                raised = True
     except BaseException as exc:  # every failure ends in a stop; the parent re-raises the FollowError
         reason, error, fault_t = "error", _error_payload(exc), time.monotonic()
         if not isinstance(exc, FollowError):
             log.exception("control loop failed")
     finally:
-        missed = 0
+        missed, stopped_t = 0, None
+        if raised:
+            set_normal_priority()
         if robot is not None:
             stop_sent = time.monotonic()
             with contextlib.suppress(Exception):
                 robot.stop()
+            stopped_t = time.monotonic()
             missed = int(getattr(robot, "missed_cycles", 0))
             with contextlib.suppress(Exception):
                 robot.close()
         out.put(("done", {"reason": reason, "error": error, "cycles": cycles, "missed_cycles": missed,
-                          "stop_sent_t_s": stop_sent, "fault_t_s": fault_t if error else None}))
+                          "stop_sent_t_s": stop_sent, "fault_t_s": fault_t if error else None,
+                          "stopped_t_s": stopped_t, "closed_t_s": time.monotonic()}))
 
 
 def set_realtime_priority(priority: int | None) -> str:
@@ -341,27 +358,33 @@ def set_realtime_priority(priority: int | None) -> str:
         return "normal"
 
 
+def set_normal_priority() -> None:
+    """Back to the default policy for the calling thread (never raises)."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # type: ignore[attr-defined]
+
+
 def _process_main(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
                   realtime_priority: int | None) -> None:
     import gc
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the engine, which requests the stop
-    got = set_realtime_priority(realtime_priority)
-    log.info("control loop process: scheduling %s", got)
     gc.freeze()
-    run_loop(spec, goal, ring, stop, out)
-    if hasattr(out, "close"):
-        out.close()
-        out.join_thread()
+    run_loop(spec, goal, ring, stop, out, realtime_priority)
+    out.close()
+    out.join_thread()
+    # the robot is stopped and closed and the result delivered: skip interpreter teardown (ur_rtde's destructors
+    # would sleep in disconnect() again)
+    os._exit(0)
 
 
 # ---------------------------------------------------------------------- the engine's handle
 class ControlLoop:
     """Runs :func:`run_loop` in a process (default) or a thread; the engine's handle on it.
 
-    ``realtime_priority``: SCHED_FIFO priority of the loop process (falls back to nice −10, then normal); None
-    leaves the scheduling alone. It matters on a loaded machine: the loop sleeps most of each period and must run
+    ``realtime_priority``: SCHED_FIFO priority of the loop thread from its second cycle (falls back to nice −10,
+    then normal); None leaves the scheduling alone. It matters on a loaded machine: the loop sleeps most of each period and must run
     the moment its deadline comes.
 
     Use::
@@ -397,7 +420,8 @@ class ControlLoop:
             self._runner = self._ctx.Process(target=_process_main, args=(*args, self.realtime_priority),
                                              name="follow-control", daemon=True)
         else:
-            self._runner = threading.Thread(target=run_loop, args=args, name="follow-control", daemon=True)
+            self._runner = threading.Thread(target=run_loop, args=(*args, self.realtime_priority),
+                                            name="follow-control", daemon=True)
         self._runner.start()
         deadline = time.monotonic() + timeout_s
         while not self.info:
@@ -478,4 +502,5 @@ class ControlLoop:
             elif kind == "done":
                 self._result = LoopResult(reason=payload["reason"], error=_rebuild_error(payload["error"]),
                                           cycles=payload["cycles"], missed_cycles=payload["missed_cycles"],
-                                          stop_sent_t_s=payload["stop_sent_t_s"], fault_t_s=payload["fault_t_s"])
+                                          stop_sent_t_s=payload["stop_sent_t_s"], fault_t_s=payload["fault_t_s"],
+                                          stopped_t_s=payload["stopped_t_s"], closed_t_s=payload["closed_t_s"])

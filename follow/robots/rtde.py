@@ -15,10 +15,12 @@ The controller's watchdog is armed with the first setpoint, so the program stops
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import logging
 import math
 import re
 import socket
+import threading
 import time
 from typing import Any
 
@@ -169,7 +171,7 @@ class RtdeRobot:
         except RuntimeError as exc:
             raise _map_error(self.host, exc, "sending servoJ") from exc
         if not ok:
-            self._check(self._read())  # name the cause when the controller says why
+            self._diagnose()
             raise DeviceError(f"the controller at {self.host} did not accept servoJ: the control program is not "
                               "running", "check the pendant (stopped program, popup), then restart the run")
         return q
@@ -199,8 +201,11 @@ class RtdeRobot:
         self.stop_sent_s = time.monotonic()
         try:
             ok_servo = self._ctrl.servoStop(self.config.rtde_servo_stop_accel_m_s2)
-            ok_stop = self._ctrl.stopJ(self.config.max_joint_accel_rad_s2, False)
+            # asynchronous: a blocking stopJ sends no input package while it waits, so an armed watchdog could
+            # stop the program under it; the controller decelerates either way
+            ok_stop = self._ctrl.stopJ(self.config.max_joint_accel_rad_s2, True)
             log.info("robot %s: servoStop %s, stopJ %s", self.host, ok_servo, ok_stop)
+            self._wait_at_rest(1.0)
         except RuntimeError as exc:
             log.warning("robot %s: stop could not be sent (%s); the controller's watchdog stops the program",
                         self.host, " ".join(str(exc).split()))
@@ -213,9 +218,30 @@ class RtdeRobot:
         with contextlib.suppress(RuntimeError):
             if self._ctrl.isConnected():
                 self._ctrl.stopScript()
-        for iface in (self._ctrl, self._recv):
-            with contextlib.suppress(RuntimeError):
-                iface.disconnect()
+        # ur_rtde's disconnect() sleeps ≈ 0.5 s with the GIL released: both at once
+        closer = threading.Thread(target=_disconnect_quietly, args=(self._recv,), daemon=True)
+        closer.start()
+        _disconnect_quietly(self._ctrl)
+        closer.join(5.0)
+        _retire(self._ctrl)
+        _retire(self._recv)
+
+    def _diagnose(self, timeout_s: float = 0.02) -> None:
+        """After a refused command: raise the specific cause once the receive stream shows it (it may lag)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._check(self._read())
+            if time.monotonic() > deadline:
+                return
+            time.sleep(self._period_s / 2)
+
+    def _wait_at_rest(self, timeout_s: float) -> None:
+        """Poll the received joint speeds until the arm rests (|qd| < 1e-3 rad/s) or ``timeout_s`` passed."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if not self._recv.isConnected() or np.all(np.abs(self._recv.getActualQd()) < 1e-3):
+                return
+            time.sleep(self._period_s)
 
     # ------------------------------------------------------------------ extras for the live loop
     def move_to(self, q_rad: FloatArray, speed_rad_s: float = 0.5, accel_rad_s2: float = 1.0) -> RobotState:
@@ -240,7 +266,7 @@ class RtdeRobot:
         except RuntimeError as exc:
             raise _map_error(self.host, exc, "arming the watchdog") from exc
         if not ok:
-            self._check(self._read())
+            self._diagnose()
             raise DeviceError(f"the controller at {self.host} refused to arm the watchdog",
                               "check that the control program runs (pendant)")
         self._watchdog_armed = True
@@ -297,6 +323,21 @@ class RtdeRobot:
             raise DeviceError(f"no RTDE data from the robot at {host} for {age_s * 1000:.0f} ms",
                               "the controller or the network stalls: check the cable, the switch and the "
                               "controller's load; raise robot.rtde_data_timeout_s only if this is expected")
+
+
+def _retire(iface: Any) -> None:
+    """Never destroy a disconnected ur_rtde interface.
+
+    Measured with ur_rtde 1.6.5: each interface's destructor disconnects again and sleeps 0.5 s *with the GIL held*,
+    even after ``disconnect()``, which would freeze every Python thread (perception, recording) for a second per
+    robot closed. A disconnected interface holds no socket, so it is kept alive for the life of the process.
+    """
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(iface))
+
+
+def _disconnect_quietly(iface: Any) -> None:
+    with contextlib.suppress(RuntimeError):
+        iface.disconnect()
 
 
 def _sleep_until(deadline_s: float) -> None:
@@ -373,8 +414,8 @@ def open_rtde(config: RobotConfig) -> RtdeRobot:
     except BaseException:
         for iface in (control, receive):
             if iface is not None:
-                with contextlib.suppress(RuntimeError):
-                    iface.disconnect()
+                _disconnect_quietly(iface)
+                _retire(iface)
         raise
 
 

@@ -38,7 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     parts = [int(x) for x in args.version.split(".")] + [0, 0, 0]
     opt = Options(host=args.host, version=(parts[0], parts[1], parts[2], parts[3]),
                   remote_control=args.remote_control == "on", registers_in_use=args.registers_in_use,
-                  protective_stop=args.protective_stop, plant_hz=args.plant_hz or (500.0 if parts[0] >= 5 else 125.0), control_port=args.control_port,
+                  protective_stop=args.protective_stop, plant_hz=args.plant_hz or (500.0 if parts[0] >= 5 else 125.0),
+                  control_port=args.control_port,
                   log_path=args.log, script_path=args.script_out, faults=[parse_fault(f) for f in args.faults],
                   realtime=not args.no_realtime)
     ctl = FakeController(opt)

@@ -79,6 +79,27 @@ class FakeUR:
         self.close()
 
 
+_used: set[str] = set()
+
+
+def free_loopback(first: int = 50, last: int = 250) -> str:
+    """A loopback address 127.0.0.X whose UR ports are free (not used before by this process)."""
+    for x in range(first, last):
+        host = f"127.0.0.{x}"
+        if host in _used:
+            continue
+        try:
+            for port in (29999, 30003, 30004, CONTROL_PORT):
+                with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+                    probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                    probe.bind((host, port))
+        except OSError:
+            continue
+        _used.add(host)
+        return host
+    raise RuntimeError("no free loopback address for a fake UR controller")
+
+
 def wait_for(predicate: Any, timeout_s: float = 5.0) -> bool:
     """Poll ``predicate()`` until true or timeout."""
     deadline = time.monotonic() + timeout_s

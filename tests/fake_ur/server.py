@@ -630,7 +630,16 @@ class FakeController:
         self._stop.set()
         for srv in self._listeners:
             with contextlib.suppress(OSError):
+                srv.shutdown(socket.SHUT_RDWR)  # wakes the thread blocked in accept(), so the port is free
+            with contextlib.suppress(OSError):
                 srv.close()
+        with self.lock:
+            others, self.other_socks = self.other_socks, []
+        for sock in others:
+            with contextlib.suppress(OSError):
+                sock.shutdown(socket.SHUT_RDWR)
+            with contextlib.suppress(OSError):
+                sock.close()
         with self.lock:
             sessions = list(self.sessions)
         for s in sessions:

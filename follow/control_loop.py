@@ -384,8 +384,8 @@ class ControlLoop:
     """Runs :func:`run_loop` in a process (default) or a thread; the engine's handle on it.
 
     ``realtime_priority``: SCHED_FIFO priority of the loop thread from its second cycle (falls back to nice −10,
-    then normal); None leaves the scheduling alone. It matters on a loaded machine: the loop sleeps most of each period and must run
-    the moment its deadline comes.
+    then normal); None leaves the scheduling alone. It matters on a loaded machine: the loop sleeps most of each
+    period and must run the moment its deadline comes.
 
     Use::
 

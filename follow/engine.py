@@ -24,7 +24,7 @@ from follow.mapping import GoalUpdate, Smoother, TargetMapper
 from follow.perception import Detection, make_pipeline
 from follow.planning import make_planner
 from follow.profile import Profile
-from follow.robots.base import Robot, RobotState
+from follow.robots.base import RobotState
 from follow.runlog import RunLog
 from follow.safety import SafetyDecision, SafetyEnvelope
 
@@ -70,17 +70,18 @@ class EngineCore:
         info: the camera's intrinsics.
         q_start_rad: the robot's joints when the session starts (6,), rad.
         timer: a monotonic clock in seconds for the timings (``time.perf_counter``).
+        latency_s: the measured frame-to-command latency the Kalman smoother predicts over (0 in simulated replay,
+            where compute takes no simulated time).
     """
 
     def __init__(self, profile: Profile, info: CameraInfo, q_start_rad: FloatArray, t_start_s: float,
-                 timer: Timer = time.perf_counter) -> None:
+                 timer: Timer = time.perf_counter, latency_s: float = 0.0) -> None:
         self.profile = profile
         self.model: URModel = model_by_name(profile.robot.model)
         self.timer = timer
         self.pipeline = make_pipeline(profile.perception, info, timer)
         q0 = np.asarray(q_start_rad, dtype=np.float64)
         self.T_start = self.model.fk(q0)
-        latency_s = profile.mapping.smoothing.predict_s
         self.mapper = TargetMapper(profile.mapping, profile.safety, self.T_start, _make_smoother(profile, latency_s))
         self.planner = make_planner(profile.planner, self.model, profile.robot, profile.safety)
         self.envelope = SafetyEnvelope(profile.safety, profile.robot, self.model)
@@ -91,7 +92,10 @@ class EngineCore:
     def warm_up(self, frame: DepthFrame) -> None:
         """Run the compiled kernels once (perception on ``frame``, IK at the start pose) so no JIT time lands in
         a latency figure; leaves the session state untouched."""
+        from follow.kinematics import warm_up
+
         make_pipeline(self.profile.perception, frame.info).process(frame)
+        warm_up()
         self.model.ik(self.T_start)
 
     def on_frame(self, frame: DepthFrame) -> FrameResult:

@@ -11,4 +11,6 @@ perception:
 mapping:
   deadband_m: 0.01
 planner:
-  type: direct
+  type: cartesian
+  eef_step_m: 0.01
+  jump_threshold: 1.7

@@ -10,4 +10,4 @@ perception:
 mapping:
   deadband_m: 0.01
 planner:
-  type: direct
+  type: timeparam

@@ -119,20 +119,26 @@ def evaluate_cmd(
     as_json: JsonOpt = False,
 ) -> None:
     """Per-axis accuracy (100 − MAPE, thesis Eq. 4.2), RMSE, p95/max error (mm) and lag (s)."""
-    from follow.evaluate import evaluate
-    from follow.trajectories import RUN_TCP_TOPIC, load_trajectory
+    from follow.evaluate import evaluate, joint_smoothness
+    from follow.trajectories import RUN_TCP_TOPIC, load_joint_commands, load_trajectory
 
     ref = load_trajectory(reference, ref_topic)
     robot = load_trajectory(run, RUN_TCP_TOPIC)
     ev = evaluate(ref, robot, max_lag_s=max_lag)
+    commands = load_joint_commands(run)
+    smooth = joint_smoothness(*commands) if commands is not None else None
     if plot is not None:
         from follow.plots import plot_axes
 
         plot_axes(ref, robot, ev, plot, title=run.name)
     if as_json:
-        print_json(ev.to_dict() | ({"plot": str(plot)} if plot else {}))
+        print_json(ev.to_dict() | ({"plot": str(plot)} if plot else {})
+                   | ({"joints": smooth.to_dict()} if smooth else {}))
         return
     console.print(evaluation_table(ev, f"{run.name} vs {reference.name}"))
+    if smooth is not None:
+        console.print(f"joint commands: peak speed {smooth.peak_speed_rad_s:.2f} rad/s, peak acceleration "
+                      f"{smooth.peak_accel_rad_s2:.2f} rad/s², p99 jerk {smooth.p99_jerk_rad_s3:.0f} rad/s³")
     for w in ev.warnings:
         err_console.print(f"[yellow]warning:[/yellow] {w}")
     if plot is not None:

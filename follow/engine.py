@@ -237,6 +237,8 @@ def replay(profile: Profile, recording: str | Path, output: str | Path, *, force
                 robot.reset(np.deg2rad(np.asarray(profile.robot.q_start_deg)), t_first)
                 core = EngineCore(profile, camera.info, robot.state().q_rad, t_first)
                 core.warm_up(frame)
+                start = robot.state()
+                run.cycle(start.t_s, start.T_base_tool, start.q_rad, start.qd_rad_s, start.q_rad)
             while robot.state().t_s + robot.control_period_s <= frame.stamp_s + 1e-9:
                 cycle_once()
             _pace(profile.run.rate, wall_start, frame.stamp_s - t_first)

@@ -90,6 +90,37 @@ class Evaluation:
         }
 
 
+@dataclass(frozen=True)
+class JointSmoothness:
+    """Peak joint acceleration and jerk of a joint trajectory (finite differences on its own time stamps)."""
+
+    peak_accel_rad_s2: float
+    p99_jerk_rad_s3: float
+    peak_speed_rad_s: float
+
+    def to_dict(self) -> dict[str, float]:
+        """Plain data for ``--json``."""
+        return {"peak_accel_rad_s2": self.peak_accel_rad_s2, "p99_jerk_rad_s3": self.p99_jerk_rad_s3,
+                "peak_speed_rad_s": self.peak_speed_rad_s}
+
+
+def joint_smoothness(t_s: FloatArray, q_rad: FloatArray) -> JointSmoothness | None:
+    """Peak |q̇| (rad/s), peak |q̈| (rad/s²) and p99 |q⃛| (rad/s³) over all joints; None with fewer than 4 samples."""
+    t = np.asarray(t_s, dtype=np.float64).reshape(-1)
+    q = np.asarray(q_rad, dtype=np.float64).reshape(t.size, -1)
+    keep = np.concatenate(([True], np.diff(t) > 0)) if t.size else np.zeros(0, bool)
+    t, q = t[keep], q[keep]
+    if t.size < 4:
+        return None
+    qd = np.diff(q, axis=0) / np.diff(t)[:, None]
+    tm = 0.5 * (t[1:] + t[:-1])
+    qdd = np.diff(qd, axis=0) / np.diff(tm)[:, None]
+    tmm = 0.5 * (tm[1:] + tm[:-1])
+    qddd = np.diff(qdd, axis=0) / np.diff(tmm)[:, None]
+    return JointSmoothness(float(np.max(np.abs(qdd))), float(np.percentile(np.abs(qddd), 99)),
+                           float(np.max(np.abs(qd))))
+
+
 def mape_pct(reference: FloatArray, robot: FloatArray) -> float:
     """Mean absolute percentage error of one axis, % (thesis Eq. 4.2)."""
     a = np.asarray(reference, dtype=np.float64)

@@ -77,6 +77,21 @@ def _read_mcap(path: Path, topic: str | None) -> Trajectory:
     return Trajectory(np.array(ts), np.array(ps))
 
 
+def load_joint_commands(run: str | Path, topic: str = "/follow/joint_command") -> tuple[np.ndarray, np.ndarray] | None:
+    """Time stamps (N,) s and joint positions (N, 6) rad of a run's commands; None when the run has none."""
+    p = Path(run)
+    with open(p, "rb") as f:
+        if f.read(8) != b"\x89MCAP0\r\n":
+            return None
+    if index_mcap(p).topics.get(topic) != rosmsg.JOINT_STATE:
+        return None
+    ts, qs = [], []
+    for _, _, _, msg in iter_messages(p, {topic}):
+        ts.append(rosmsg.stamp_of(msg))
+        qs.append(np.asarray(msg.position, dtype=np.float64))
+    return (np.array(ts), np.array(qs)) if ts else None
+
+
 def load_trajectory(path: str | Path, topic: str | None = None) -> Trajectory:
     """Load a trajectory from CSV, TUM text or MCAP (a PoseStamped topic: the reference or the run's TCP)."""
     p = Path(path)

@@ -87,3 +87,16 @@ def test_trajectory_drops_nan_and_sorts() -> None:
     tr = Trajectory(np.array([2.0, 0.0, 1.0, 1.0]), np.array([[2, 0, 0], [0, 0, 0], [np.nan, 0, 0], [1, 0, 0]], float))
     assert list(tr.t_s) == [0.0, 1.0, 2.0]
     assert list(tr.p_m[:, 0]) == [0.0, 1.0, 2.0]
+
+
+def test_joint_smoothness_of_a_known_motion() -> None:
+    from follow.evaluate import joint_smoothness
+
+    t = np.arange(0.0, 2.0, 0.002)
+    q = np.zeros((t.size, 6))
+    q[:, 0] = 0.5 * 3.0 * t**2  # constant 3 rad/s² on joint 0
+    s = joint_smoothness(t, q)
+    assert s is not None
+    assert s.peak_accel_rad_s2 == pytest.approx(3.0, rel=1e-6)
+    assert s.p99_jerk_rad_s3 == pytest.approx(0.0, abs=1e-3)
+    assert s.peak_speed_rad_s == pytest.approx(3.0 * 2.0, rel=2e-3)

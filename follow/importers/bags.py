@@ -1,0 +1,242 @@
+"""ROS bags and MCAP files: ROS 1 ``.bag`` and ROS 2 bags through rosbags, MCAP through follow's streaming reader.
+
+The depth comes from a ``sensor_msgs/Image`` topic (16UC1 / mono16 millimetres or 32FC1 metres) with the
+``sensor_msgs/CameraInfo`` of its namespace, or from a ``sensor_msgs/PointCloud2`` (iai_kinect2's
+``/kinect2/sd/points``), converted to a depth image. ``--depth-topic`` / ``--info-topic`` override the choice.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from follow import rosmsg
+from follow.errors import ConfigError, RecordingError
+from follow.frames import CameraInfo, DepthFrame
+from follow.importers.base import ImportOptions
+from follow.importers.intrinsics import Intrinsics, load_intrinsics
+from follow.importers.pointcloud import CloudError, as_millimetres_if_exact, cloud_to_depth, cloud_xyz
+from follow.recording import index_mcap, iter_messages
+
+log = logging.getLogger(__name__)
+
+KINECT2_DEPTH_TOPIC = "/kinect2/sd/image_depth_rect"
+KINECT2_POINTS_TOPIC = "/kinect2/sd/points"
+DEPTH_TYPES = (rosmsg.IMAGE, rosmsg.POINT_CLOUD2)
+
+Message = tuple[str, str, float, Any]  # topic, type name, log time (s), decoded message (None: undecodable)
+
+
+class MessageSource(Protocol):
+    """Topics of a bag and a pass over some of its messages."""
+
+    topics: dict[str, str]
+    counts: dict[str, int]
+
+    def messages(self, topics: set[str]) -> Iterator[Message]: ...
+
+
+class McapMessages:
+    """An MCAP file through follow's reader (every valid layout; truncated files read up to the last good record)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        index = index_mcap(path)
+        self.topics = dict(index.topics)
+        self.counts = dict(index.counts)
+
+    def messages(self, topics: set[str]) -> Iterator[Message]:
+        """Decoded messages of ``topics`` in file order."""
+        yield from iter_messages(self.path, topics)
+
+
+def _rosbags_error(path: Path, exc: BaseException) -> RecordingError:
+    return RecordingError(f"cannot read {path} as a ROS bag ({type(exc).__name__}: {exc})",
+                          "check that it is a complete ROS 1 .bag or ROS 2 bag folder")
+
+
+class RosbagsMessages:
+    """A ROS 1 ``.bag`` or a ROS 2 bag (folder with metadata.yaml, or its .db3 / .mcap) through rosbags."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.topics: dict[str, str] = {}
+        self.counts: dict[str, int] = {}
+        try:
+            with self._reader() as reader:
+                for conn in reader.connections:
+                    self.topics[conn.topic] = conn.msgtype
+                    self.counts[conn.topic] = self.counts.get(conn.topic, 0) + int(conn.msgcount)
+        except RecordingError:
+            raise
+        except Exception as exc:
+            raise _rosbags_error(path, exc) from None
+
+    def _reader(self) -> Any:
+        from rosbags.highlevel import AnyReader
+
+        return AnyReader([self.path], default_typestore=rosmsg.typestore())
+
+    def messages(self, topics: set[str]) -> Iterator[Message]:
+        """Decoded messages of ``topics`` in time order; an undecodable one is yielded as None."""
+        try:
+            with self._reader() as reader:
+                conns = [c for c in reader.connections if c.topic in topics]
+                for conn, ns, raw in reader.messages(connections=conns):
+                    try:
+                        msg = reader.deserialize(raw, conn.msgtype)
+                    except Exception:
+                        msg = None
+                    yield conn.topic, conn.msgtype, ns * 1e-9, msg
+        except Exception as exc:
+            raise _rosbags_error(self.path, exc) from None
+
+
+def _listing(topics: dict[str, str]) -> str:
+    return ", ".join(f"{t} ({s or 'no schema'})" for t, s in sorted(topics.items())) or "none"
+
+
+def choose_depth_topic(src: Path, topics: dict[str, str], forced: str | None) -> str:
+    """The depth topic: ``forced``, else iai_kinect2's names, else the only depth-named Image, else the only cloud."""
+    if forced is not None:
+        if forced not in topics:
+            raise ConfigError(f"--depth-topic {forced!r} is not in {src}", f"topics found: {_listing(topics)}")
+        if topics[forced] not in DEPTH_TYPES:
+            raise ConfigError(f"topic {forced!r} in {src} is {topics[forced] or 'schemaless'}",
+                              "give a sensor_msgs/msg/Image or sensor_msgs/msg/PointCloud2 topic")
+        return forced
+    images = sorted(t for t, s in topics.items() if s == rosmsg.IMAGE)
+    clouds = sorted(t for t, s in topics.items() if s == rosmsg.POINT_CLOUD2)
+    if not images and not clouds:
+        raise RecordingError(f"{src} has no depth (no sensor_msgs/msg/Image or PointCloud2 topic)",
+                             f"topics found: {_listing(topics)}")
+    for preferred in (KINECT2_DEPTH_TOPIC, KINECT2_POINTS_TOPIC):
+        if preferred in topics and topics[preferred] in DEPTH_TYPES:
+            return preferred
+    for candidates in ([t for t in images if "depth" in t.lower()], clouds):
+        if len(candidates) == 1:
+            return candidates[0]
+        if len(candidates) > 1:
+            raise ConfigError(f"{src} has several depth topics: {', '.join(candidates)}", "choose one with --depth-topic")
+    raise ConfigError(f"{src} has image topics but none is named as depth: {', '.join(images)}",
+                      "choose the depth one with --depth-topic")
+
+
+def choose_info_topic(src: Path, topics: dict[str, str], depth_topic: str, forced: str | None) -> str | None:
+    """The CameraInfo topic: ``forced``, else the one in the depth topic's namespace, else the only one."""
+    infos = sorted(t for t, s in topics.items() if s == rosmsg.CAMERA_INFO)
+    if forced is not None:
+        if topics.get(forced) != rosmsg.CAMERA_INFO:
+            raise ConfigError(f"--info-topic {forced!r} is not a CameraInfo topic of {src}",
+                              f"CameraInfo topics: {', '.join(infos) or 'none'}")
+        return forced
+    parent = depth_topic.rsplit("/", 1)[0]
+    same_ns = [t for t in infos if t.rsplit("/", 1)[0] == parent]
+    if same_ns:
+        return same_ns[0]
+    return infos[0] if len(infos) == 1 else None
+
+
+def camera_info_of(msg: Any) -> CameraInfo | None:
+    """CameraInfo from a ROS 2 (``k``) or ROS 1 (``K``) message; None when its K is zero or its size unknown."""
+    k = getattr(msg, "k", None)
+    if k is None:
+        k = getattr(msg, "K", None)
+    d = getattr(msg, "d", None)
+    if d is None:
+        d = getattr(msg, "D", ())
+    if k is None:
+        return None
+    kk = np.asarray(k, dtype=np.float64).reshape(-1)
+    if kk.size != 9 or kk[0] <= 0 or kk[4] <= 0 or int(msg.width) <= 0 or int(msg.height) <= 0:
+        return None
+    return CameraInfo(width=int(msg.width), height=int(msg.height), fx=float(kk[0]), fy=float(kk[4]), cx=float(kk[2]),
+                      cy=float(kk[5]), frame_id=str(msg.header.frame_id) or "camera",
+                      distortion_model=str(msg.distortion_model) or "plumb_bob",
+                      distortion=tuple(float(x) for x in np.asarray(d, dtype=np.float64).reshape(-1)))
+
+
+class BagDepth:
+    """Depth frames from a bag's Image or PointCloud2 topic."""
+
+    def __init__(self, src: Path, source: MessageSource, kind: str, options: ImportOptions) -> None:
+        self.src = src
+        self.kind = kind
+        self._source = source
+        self._options = options
+        self.depth_topic = choose_depth_topic(src, source.topics, options.depth_topic)
+        self.is_cloud = source.topics[self.depth_topic] == rosmsg.POINT_CLOUD2
+        self.info_topic = choose_info_topic(src, source.topics, self.depth_topic, options.info_topic)
+        given = load_intrinsics(options.intrinsics_file) if options.intrinsics_file else Intrinsics()
+        self._given = given.overridden_by(options.intrinsics)
+        if self.info_topic is None and not self._given.complete and not self.is_cloud:
+            raise RecordingError(f"{src} has depth on {self.depth_topic} but no CameraInfo topic",
+                                 "pass the intrinsics: --fx --fy --cx --cy or --intrinsics FILE")
+        self.total = source.counts.get(self.depth_topic, 0)
+        self.skipped = 0
+        self.details = {"depth_topic": self.depth_topic, "info_topic": self.info_topic or "",
+                        "depth_type": source.topics[self.depth_topic],
+                        "intrinsics_from": "options" if self._given.complete else (
+                            "camera_info" if self.info_topic else "fitted to the organized cloud")}
+
+    def _skip(self, why: str) -> None:
+        self.skipped += 1
+        log.warning("%s: skipping a %s message: %s", self.src, self.depth_topic, why)
+
+    def frames(self) -> Iterator[DepthFrame]:
+        """Frames in the bag's order, stamped by the message header (the log time when the header is zero)."""
+        topics = {self.depth_topic} | ({self.info_topic} if self.info_topic else set())
+        info: CameraInfo | None = None
+        index = 0
+        for topic, _, log_s, msg in self._source.messages(topics):
+            if msg is None:
+                if topic == self.depth_topic:
+                    self._skip("it could not be decoded")
+                continue
+            if topic == self.info_topic and topic != self.depth_topic:
+                info = camera_info_of(msg) or info
+                continue
+            frame = self._frame(msg, log_s, info, index)
+            if frame is not None:
+                index += 1
+                yield frame
+
+    def _frame(self, msg: Any, log_s: float, info: CameraInfo | None, index: int) -> DepthFrame | None:
+        frame_id = str(msg.header.frame_id) or self._options.frame_id
+        if self._given.complete:
+            info = self._given.camera_info(int(msg.width), int(msg.height), frame_id, str(self.src))
+        stamp = rosmsg.stamp_of(msg) or log_s
+        if self.is_cloud:
+            try:
+                depth_m, cloud_info = cloud_to_depth(cloud_xyz(msg), info, frame_id)
+            except CloudError as exc:
+                self._skip(str(exc))
+                return None
+            mm = as_millimetres_if_exact(depth_m)
+            if mm is not None:
+                return DepthFrame(stamp_s=stamp, depth=mm, depth_unit_m=0.001, info=cloud_info, index=index)
+            return DepthFrame(stamp_s=stamp, depth=depth_m, depth_unit_m=1.0, info=cloud_info, index=index)
+        if info is None:
+            self._skip("no CameraInfo has arrived yet")
+            return None
+        try:
+            depth, unit = rosmsg.depth_from_image(msg)
+        except ValueError as exc:
+            self._skip(str(exc))
+            return None
+        if depth.shape != (info.height, info.width):
+            self._skip(f"it is {depth.shape[1]}×{depth.shape[0]}, the camera info says {info.width}×{info.height}")
+            return None
+        if self._given.depth_unit_m is not None and depth.dtype == np.uint16:
+            unit = self._given.depth_unit_m
+        return DepthFrame(stamp_s=stamp, depth=depth, depth_unit_m=unit, info=info, index=index)
+
+
+def open_bag(src: Path, kind: str, options: ImportOptions) -> BagDepth:
+    """A :class:`BagDepth` over an MCAP (``kind`` "mcap") or a rosbags-readable bag ("rosbag1", "rosbag2")."""
+    source: MessageSource = McapMessages(src) if kind == "mcap" else RosbagsMessages(src)
+    return BagDepth(src, source, kind, options)

@@ -42,6 +42,7 @@ def perception_work(rng: np.random.Generator, depth: np.ndarray) -> float:
 @dataclass
 class Stats:
     name: str
+    ended: str
     cycles: int
     median_ms: float
     p99_ms: float
@@ -86,11 +87,11 @@ def run_case(mode: str, seconds: float, period_s: float) -> Stats:
     stop.set()
     th.join()
     result = loop.stop()
-    result.raise_for_error()
     logs.append(loop.drain())
     periods = np.concatenate([log.column("period_s") for log in logs])[5:]  # skip start-up (watchdog arming)
     jitter = np.abs(periods - period_s)
-    return Stats(name=f"{mode} loop + perception thread", cycles=result.cycles,
+    ended = "ran to the end" if result.error is None else f"ended early: {result.error.what}"
+    return Stats(name=f"{mode} loop + perception thread", ended=ended, cycles=result.cycles,
                  median_ms=float(np.median(periods) * 1e3), p99_ms=float(np.percentile(periods, 99) * 1e3),
                  max_ms=float(periods.max() * 1e3), jitter_p99_ms=float(np.percentile(jitter, 99) * 1e3),
                  missed=result.missed_cycles, late=int(np.sum(periods > 1.5 * period_s)), frames=len(frames),
@@ -122,6 +123,8 @@ def main(argv: list[str] | None = None) -> None:
         table.add_row(s.name, str(s.cycles), f"{s.median_ms:.3f}", f"{s.p99_ms:.3f}", f"{s.max_ms:.3f}",
                       f"{s.jitter_p99_ms:.3f}", str(s.missed), str(s.late), str(s.frames), f"{s.frame_ms:.1f}")
     console.print(table)
+    for s in results:
+        console.print(f"{s.name}: {s.ended}")
     if len(results) == 2 and results[0].p99_ms > 0:
         console.print(f"thread / process p99 period ratio: {results[1].p99_ms / results[0].p99_ms:.1f}×")
 

@@ -256,11 +256,12 @@ def _rebuild_error(payload: tuple[str, str, str] | None) -> FollowError | None:
 
 
 def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
-             realtime_priority: int | None = None) -> None:
+             realtime_priority: int | None = None, own_process: bool = False) -> None:
     """The loop body (thread or process): runs until ``stop`` is set or something fails; reports on ``out``.
 
     The calling thread gets ``realtime_priority`` after the first cycle (the robot's own threads, created while it
     opened, keep the normal policy, so a busy-waiting client call cannot starve them) and loses it before the stop.
+    With ``own_process`` those other threads get ``realtime_priority - 1`` (no priority inversion on their locks).
     """
     robot: Robot | None = None
     raised = False
@@ -317,6 +318,8 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
             state = robot.wait_cycle()
             if cycles == 1 and realtime_priority is not None:
                 log.info("control loop thread: scheduling %s", set_realtime_priority(realtime_priority))
+                if own_process:
+                    set_helper_threads_priority(max(1, realtime_priority - 1))
                 raised = True
     except BaseException as exc:  # every failure ends in a stop; the parent re-raises the FollowError
         reason, error, fault_t = "error", _error_payload(exc), time.monotonic()
@@ -326,6 +329,8 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
         missed, stopped_t = 0, None
         if raised:
             set_normal_priority()
+            if own_process:
+                set_helper_threads_priority(None)
         if robot is not None:
             stop_sent = time.monotonic()
             with contextlib.suppress(Exception):
@@ -364,6 +369,29 @@ def set_normal_priority() -> None:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # type: ignore[attr-defined]
 
 
+def _other_threads() -> list[int]:
+    """Thread ids of this process except the calling thread (Linux /proc; empty elsewhere)."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return []
+    return [t for t in tids if t != threading.get_native_id()]
+
+
+def set_helper_threads_priority(priority: int | None) -> None:
+    """SCHED_FIFO ``priority`` for the process' other threads (None: back to normal); never raises.
+
+    In the loop's own process those are the robot client's I/O threads: when the loop thread is real-time and they
+    are not, a client call that waits on their lock stalls behind whatever preempted them (priority inversion).
+    """
+    for tid in _other_threads():
+        with contextlib.suppress(OSError, AttributeError):
+            if priority is None:
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))  # type: ignore[attr-defined]
+            else:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))  # type: ignore[attr-defined]
+
+
 def _process_main(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
                   realtime_priority: int | None) -> None:
     import gc
@@ -371,7 +399,7 @@ def _process_main(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the engine, which requests the stop
     gc.freeze()
-    run_loop(spec, goal, ring, stop, out, realtime_priority)
+    run_loop(spec, goal, ring, stop, out, realtime_priority, own_process=True)
     out.close()
     out.join_thread()
     # the robot is stopped and closed and the result delivered: skip interpreter teardown (ur_rtde's destructors

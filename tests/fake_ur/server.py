@@ -264,7 +264,7 @@ class FakeController:
             self._waiting_for = "none" if self.in_int[1] == 1 else "rest"
         elif cmd == 35:  # set_watchdog(min frequency)
             self.watchdog_hz = d[0]
-            self.watchdog_last_s = self.t_s
+            self.watchdog_last_s = time.perf_counter()
             self.event("watchdog_armed", min_frequency_hz=d[0])
         elif cmd == 31:
             self._set_protective_stop()
@@ -294,7 +294,7 @@ class FakeController:
                 else:
                     self.in_other[name] = v
         if self.watchdog_register in values:
-            self.watchdog_last_s = self.t_s
+            self.watchdog_last_s = time.perf_counter()
         if self.in_int[0] == 11 and "input_double_register_0" in values:
             self.servoj_count += 1
             self.last_servoj_q = list(self.in_double[0:6])
@@ -343,8 +343,9 @@ class FakeController:
         with self.lock:
             self.t_s += dt_s
             self._run_schedule()
-            if self.watchdog_hz and self.program_running and self.t_s - self.watchdog_last_s > 1.0 / self.watchdog_hz:
-                self.event("watchdog_expired", silent_s=round(self.t_s - self.watchdog_last_s, 4))
+            silent_s = time.perf_counter() - self.watchdog_last_s  # wall time: plant catch-up bursts must not count
+            if self.watchdog_hz and self.program_running and silent_s > 1.0 / self.watchdog_hz:
+                self.event("watchdog_expired", silent_s=round(silent_s, 4))
                 self._stop_program("watchdog: no input package in time")
             self._process_commands()
             self.plant.step(dt_s)
@@ -366,10 +367,14 @@ class FakeController:
             kind, arg, _ = self._schedule.pop(0)
             threading.Thread(target=self.inject, args=(kind, arg), daemon=True).start()
 
-    def _tick_loop(self) -> None:
-        if self.opt.realtime:  # a real controller's servo thread is real-time; ask for it, ignore a refusal
+    def _realtime_thread(self) -> None:
+        """A real controller's servo and RTDE threads are real-time: ask for it, ignore a refusal."""
+        if self.opt.realtime:
             with contextlib.suppress(OSError, AttributeError):
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+
+    def _tick_loop(self) -> None:
+        self._realtime_thread()
         dt_s = 1.0 / self.opt.plant_hz
         next_s = time.perf_counter()
         while not self._stop.is_set():
@@ -393,6 +398,7 @@ class FakeController:
         s.close()
 
     def _rtde_client(self, sock: socket.socket) -> None:
+        self._realtime_thread()
         with self.lock:
             self._sid += 1
             s = Session(sock, self._sid)

@@ -122,3 +122,10 @@ def radius_outlier_removal(cloud: Float32Array, radius_m: float, min_neighbors: 
     """The points PCL's RadiusOutlierRemoval keeps, in input order, ``(M, 3)`` float32."""
     pts = as_points(cloud)
     return pts[radius_outlier_mask(pts, radius_m, min_neighbors)]
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the SOR and ROR kernels, outside any timing."""
+    pts = np.random.default_rng(0).random((64, 3)).astype(np.float32)
+    statistical_outlier_mask(pts, 4, 1.0)
+    radius_outlier_mask(pts, 0.3, 2)

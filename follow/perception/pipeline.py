@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from follow.frames import CameraInfo, DepthFrame, Float32Array, FloatArray, depth_to_points
-from follow.perception import organized
+from follow.perception import organized, outliers
 from follow.perception.cloud import crop_depth, finite_mask, raw_nearest
 from follow.perception.nearest import NearestResult, confidence_of, robust_nearest
 from follow.perception.outliers import radius_outlier_mask, statistical_outlier_mask
@@ -81,6 +81,8 @@ class Pipeline:
         self._rays = organized.Rays.of(info)
         if config.backend == "fast":
             organized.warm_up()
+        if config.sor.enabled or config.ror.enabled:
+            outliers.warm_up()
 
     # ------------------------------------------------------------------ public
     def process(self, frame: DepthFrame) -> Detection:
@@ -101,13 +103,7 @@ class Pipeline:
         return c.voxel.enabled or c.ror.enabled or c.sor.enabled or self.keep_cloud
 
     def _density(self, leaf_m: float | None) -> Callable[[float], float]:
-        fxfy = self.info.fx * self.info.fy
-
-        def density(z_m: float) -> float:
-            organized_density = fxfy / max(z_m, 1e-6) ** 2
-            return organized_density if leaf_m is None else min(organized_density, 1.0 / leaf_m**2)
-
-        return density
+        return surface_density(self.info.fx, self.info.fy, leaf_m)
 
     def _process_fast(self, frame: DepthFrame) -> Detection:
         c = self.config
@@ -143,44 +139,84 @@ class Pipeline:
         return Detection(res.point_m, res.confidence if res.point_m is not None else 0.0, raw, points, ms, res.reason)
 
     def _process_cloud(self, frame: DepthFrame) -> Detection:
-        c = self.config
         ms: dict[str, float] = {}
         clock = _Clock(self.timer, ms)
-        points: dict[str, int] = {"input": int(np.size(frame.depth))}
         organized_cloud = depth_to_points(frame.depth_m(), self.info)
-        flat = organized_cloud.reshape(-1, 3)
-        cloud = flat[finite_mask(flat)]
-        points["valid"] = len(cloud)
         clock.lap("cloud")
-        raw = raw_nearest(cloud)
-        if c.crop.enabled:
-            cloud = crop_depth(cloud, c.crop.min_depth_m, c.crop.max_depth_m)
-            points["crop"] = len(cloud)
-            clock.lap("crop")
-        if c.voxel.enabled and len(cloud):
-            cloud = voxel_grid(cloud, c.voxel.leaf_m)
-        if c.voxel.enabled:
-            points["voxel"] = len(cloud)
-            clock.lap("voxel")
-        if c.ror.enabled:
-            cloud = cloud[radius_outlier_mask(cloud, c.ror.radius_m, c.ror.min_neighbors)]
-            points["ror"] = len(cloud)
-            clock.lap("ror")
-        if c.sor.enabled:
-            if len(cloud):
-                cloud = cloud[statistical_outlier_mask(cloud, c.sor.k, c.sor.std_mul)]
-            points["sor"] = len(cloud)
-            clock.lap("sor")
-        if c.nearest.method == "raw":
-            p = raw_nearest(cloud)
-            res = NearestResult(p, 1.0 if p is not None else 0.0, 0, "" if p is not None else "no valid points")
-        else:
-            res = robust_nearest(cloud, c.nearest, self._density(c.voxel.leaf_m if c.voxel.enabled else None))
-        clock.lap("nearest")
-        return Detection(res.point_m, res.confidence if res.point_m is not None else 0.0, raw, points, ms, res.reason,
-                         cloud if self.keep_cloud else None)
+        c = self.config
+        det = run_cloud_chain(organized_cloud, c, self._density(c.voxel.leaf_m if c.voxel.enabled else None),
+                              self.timer, ms)
+        if not self.keep_cloud:
+            det.cloud_m = None
+        return det
 
 
-def make_pipeline(config: PerceptionConfig, info: CameraInfo, timer: Timer | None = None) -> Pipeline:
+def surface_density(fx_px: float, fy_px: float, leaf_m: float | None = None) -> Callable[[float], float]:
+    """Points per m² a camera-facing surface gives at depth z (m): ``fx·fy / z²`` for a depth camera with focal
+    lengths ``fx_px``, ``fy_px`` (pixels), at most ``1 / leaf²`` after a VoxelGrid of side ``leaf_m``."""
+    fxfy = fx_px * fy_px
+
+    def density(z_m: float) -> float:
+        organized_density = fxfy / max(z_m, 1e-6) ** 2
+        return organized_density if leaf_m is None else min(organized_density, 1.0 / leaf_m**2)
+
+    return density
+
+
+def run_cloud_chain(cloud: Float32Array, config: PerceptionConfig, density: Callable[[float], float] | None = None,
+                    timer: Timer | None = None, stage_ms: dict[str, float] | None = None) -> Detection:
+    """The exact backend's chain on a cloud: finite points → crop → VoxelGrid → ROR → SOR → nearest (PCL rules).
+
+    Args:
+        cloud: ``(N, 3)`` or organized ``(H, W, 3)`` float32 points (m), camera optical frame; NaN points are dropped
+            first (PCL's ``removeNaNFromPointCloud``).
+        config: the perception section (``backend`` is ignored: this is the exact chain).
+        density: expected points per m² of a camera-facing surface at depth z (m), for the robust nearest point's
+            depth-scaled support; None: only ``min_support`` counts.
+        timer: a clock in seconds for the per-stage times (ms) added to ``stage_ms``.
+        stage_ms: where the times go (a new dict when None).
+
+    Returns:
+        The Detection, with ``cloud_m`` = the filtered cloud and ``stage_points`` = points after each stage
+        (``input`` = all points given, ``valid`` = the finite ones, then each enabled stage).
+    """
+    c = config
+    ms: dict[str, float] = {} if stage_ms is None else stage_ms
+    clock = _Clock(timer, ms)
+    flat = np.asarray(cloud, dtype=np.float32).reshape(-1, 3)
+    points: dict[str, int] = {"input": len(flat)}
+    pts = flat[finite_mask(flat)]
+    points["valid"] = len(pts)
+    clock.lap("cloud")
+    raw = raw_nearest(pts)
+    if c.crop.enabled:
+        pts = crop_depth(pts, c.crop.min_depth_m, c.crop.max_depth_m)
+        points["crop"] = len(pts)
+        clock.lap("crop")
+    if c.voxel.enabled and len(pts):
+        pts = voxel_grid(pts, c.voxel.leaf_m)
+    if c.voxel.enabled:
+        points["voxel"] = len(pts)
+        clock.lap("voxel")
+    if c.ror.enabled:
+        pts = pts[radius_outlier_mask(pts, c.ror.radius_m, c.ror.min_neighbors)]
+        points["ror"] = len(pts)
+        clock.lap("ror")
+    if c.sor.enabled:
+        if len(pts):
+            pts = pts[statistical_outlier_mask(pts, c.sor.k, c.sor.std_mul)]
+        points["sor"] = len(pts)
+        clock.lap("sor")
+    if c.nearest.method == "raw":
+        p = raw_nearest(pts)
+        res = NearestResult(p, 1.0 if p is not None else 0.0, 0, "" if p is not None else "no valid points")
+    else:
+        res = robust_nearest(pts, c.nearest, density if density is not None else (lambda z_m: 0.0))
+    clock.lap("nearest")
+    return Detection(res.point_m, res.confidence if res.point_m is not None else 0.0, raw, points, ms, res.reason, pts)
+
+
+def make_pipeline(config: PerceptionConfig, info: CameraInfo, timer: Timer | None = None, *,
+                  keep_cloud: bool = False) -> Pipeline:
     """Build the pipeline a profile's perception section describes (see :class:`Pipeline`)."""
-    return Pipeline(config, info, timer)
+    return Pipeline(config, info, timer, keep_cloud)

@@ -176,12 +176,25 @@ class BagDepth:
         if self.info_topic is None and not self._given.complete and not self.is_cloud:
             raise RecordingError(f"{src} has depth on {self.depth_topic} but no CameraInfo topic",
                                  "pass the intrinsics: --fx --fy --cx --cy or --intrinsics FILE")
+        self._first_info = self._find_first_info() if self.info_topic and not self._given.complete else None
+        if self.info_topic and not self._given.complete and not self.is_cloud and self._first_info is None:
+            raise RecordingError(f"{src}: {self.info_topic} holds no usable CameraInfo (K is zero or missing)",
+                                 "pass the intrinsics: --fx --fy --cx --cy or --intrinsics FILE")
         self.total = source.counts.get(self.depth_topic, 0)
         self.skipped = 0
         self.details = {"depth_topic": self.depth_topic, "info_topic": self.info_topic or "",
                         "depth_type": source.topics[self.depth_topic],
                         "intrinsics_from": "options" if self._given.complete else (
                             "camera_info" if self.info_topic else "fitted to the organized cloud")}
+
+    def _find_first_info(self) -> CameraInfo | None:
+        """The first valid CameraInfo (it may be logged just after the first image of the same instant)."""
+        assert self.info_topic is not None
+        for _, _, _, msg in self._source.messages({self.info_topic}):
+            info = camera_info_of(msg) if msg is not None else None
+            if info is not None:
+                return info
+        return None
 
     def _skip(self, why: str) -> None:
         self.skipped += 1
@@ -190,7 +203,7 @@ class BagDepth:
     def frames(self) -> Iterator[DepthFrame]:
         """Frames in the bag's order, stamped by the message header (the log time when the header is zero)."""
         topics = {self.depth_topic} | ({self.info_topic} if self.info_topic else set())
-        info: CameraInfo | None = None
+        info = self._first_info
         index = 0
         for topic, _, log_s, msg in self._source.messages(topics):
             if msg is None:

@@ -153,30 +153,46 @@ class LoopLog:
 class GoalSlot:
     """The latest goal, written by perception and read by the loop; shared across threads and processes.
 
-    Layout: [sequence, has_pose, t_s, T (16, row-major)].
+    A seqlock, so the loop never waits on the writer (a lock held by a preempted perception thread would stall the
+    real-time loop: priority inversion). Layout: [sequence, has_pose, t_s, T (16, row-major)]; the sequence is odd
+    while a write is in progress. Writers in one process are serialized by a thread lock.
     """
 
     def __init__(self, ctx: BaseContext) -> None:
-        self._arr = ctx.Array("d", 19)
+        self._arr = ctx.Array("d", 19, lock=False)
+        self._write_lock = threading.Lock()
 
     def put(self, T_base_tool: FloatArray | None, t_s: float) -> None:
         """Publish a goal pose (4, 4) perceived at ``t_s`` (host monotonic s); None: no fresh target."""
-        with self._arr.get_lock():
+        values = [0.0 if T_base_tool is None else 1.0, t_s]
+        values += np.asarray(T_base_tool, dtype=float).reshape(16).tolist() if T_base_tool is not None else [0.0] * 16
+        with self._write_lock:
             a = self._arr
-            a[1] = 0.0 if T_base_tool is None else 1.0
-            a[2] = t_s
-            if T_base_tool is not None:
-                a[3:19] = np.asarray(T_base_tool, dtype=float).reshape(16).tolist()
-            a[0] = a[0] + 1.0
+            a[0] = a[0] + 1.0  # odd: writing
+            a[1:19] = values
+            a[0] = a[0] + 1.0  # even: consistent
 
     def take(self, last_seq: float) -> tuple[float, FloatArray | None, float] | None:
-        """(sequence, pose or None, t_s) when a goal newer than ``last_seq`` is there, else None."""
-        if self._arr[0] == last_seq:  # unlocked peek: a torn read only delays by one cycle
+        """(sequence, pose or None, t_s) when a consistent goal newer than ``last_seq`` is there, else None.
+
+        Never blocks: a goal being written right now is picked up at the next cycle.
+        """
+        a = self._arr
+        seq = a[0]
+        if seq == last_seq or int(seq) % 2 == 1:
             return None
-        with self._arr.get_lock():
-            seq, has, t_s = self._arr[0], self._arr[1], self._arr[2]
-            T = np.array(self._arr[3:19]).reshape(4, 4) if has else None
-        return seq, T, t_s
+        values = a[1:19]
+        if a[0] != seq:
+            return None
+        T = np.array(values[2:18]).reshape(4, 4) if values[0] else None
+        return seq, T, values[1]
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"_arr": self._arr}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self._arr = state["_arr"]
+        self._write_lock = threading.Lock()
 
 
 class LogRing:

@@ -15,14 +15,18 @@ Each control cycle :meth:`SafetyEnvelope.filter` turns the planner's setpoint in
 5. last, a command whose TCP would leave the workspace box itself is refused (the previous command is held).
 
 Events are reported on their rising edge (the first cycle a kind becomes active), and counted per kind in
-:attr:`SafetyEnvelope.counts`. Pure: numpy and the kinematics only.
+:attr:`SafetyEnvelope.counts`; an event's detail text is only built on that rising edge, and the forward kinematics,
+Jacobian and condition number of an unchanged configuration are reused (an arm at rest costs little per cycle).
+Pure: numpy and the kinematics only.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from follow.errors import SafetyError
@@ -43,6 +47,12 @@ EVENT_KINDS = (
     "singularity_slow",
     "singularity_halt",
 )
+
+
+Detail = Callable[[], str]
+"""Builds an event's detail text; called only on the event's rising edge."""
+
+_CACHE_SIZE = 4  # configurations whose FK / Jacobian are kept (setpoint, command, probe)
 
 
 @dataclass
@@ -69,6 +79,47 @@ class SafetyDecision:
     events: list[SafetyEvent] = field(default_factory=list)
     halted: bool = False
     speed_scale: float = 1.0
+
+
+@numba.njit(cache=True)
+def _velocity_toward(target: FloatArray, q_set_prev: FloatArray, has_prev: bool, q: FloatArray,
+                     v_max: FloatArray, a: float, dt: float) -> tuple[FloatArray, float]:  # pragma: no cover
+    """The closing velocity of :meth:`SafetyEnvelope._desired_velocity` (rad/s) and the joint speed scale it needs
+    (≥ 1: within the limits; inf: at rest), element by element in the same operation order as numpy would."""
+    n = target.shape[0]
+    v_set = np.zeros(n)
+    if has_prev:
+        plausible = True
+        for i in range(n):
+            v_set[i] = (target[i] - q_set_prev[i]) / dt
+            if not abs(v_set[i]) <= v_max[i]:
+                plausible = False
+        if not plausible:
+            v_set[:] = 0.0
+    v_des = np.empty(n)
+    scale = math.inf
+    for i in range(n):
+        gap = target[i] - q[i] - v_set[i] * dt
+        sign = 1.0 if gap > 0.0 else (-1.0 if gap < 0.0 else 0.0)
+        # braking curve: the closing speed from which a discrete stop at `a` ends exactly on the setpoint
+        v_gap = sign * a * (math.sqrt(0.25 * dt * dt + 2.0 * abs(gap) / a) - 0.5 * dt)
+        v_des[i] = v_set[i] + (v_gap if abs(v_gap) * dt < abs(gap) else gap / dt)
+        mag = abs(v_des[i])
+        if mag > 0.0:
+            scale = min(scale, v_max[i] / mag)
+    return v_des, scale
+
+
+_compiled = [False]
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the envelope's kernel now, so that no JIT time lands in a control cycle;
+    every :class:`SafetyEnvelope` calls it when it is built."""
+    if not _compiled[0]:
+        z = np.zeros(6)
+        _velocity_toward(z, z, True, z, np.ones(6), 1.0, 0.002)
+        _compiled[0] = True
 
 
 def joint_limits(robot: RobotConfig, model: URModel) -> tuple[FloatArray, FloatArray]:
@@ -111,6 +162,7 @@ class SafetyEnvelope:
     """
 
     def __init__(self, config: SafetyConfig, robot: RobotConfig, model: URModel) -> None:
+        warm_up()
         self.config = config
         self.robot = robot
         self.model = model_with_robot_limits(robot, model)
@@ -135,6 +187,8 @@ class SafetyEnvelope:
         self._q_set_prev: FloatArray | None = None
         self._t_s = 0.0
         self._ready = False
+        self._fk_cache: dict[bytes, FloatArray] = {}
+        self._jac_cache: dict[bytes, tuple[FloatArray, float]] = {}
 
     # ------------------------------------------------------------ state
     @property
@@ -174,15 +228,40 @@ class SafetyEnvelope:
         self._active = set()
         self._ready = True
 
+    # ------------------------------------------------------------ kinematics, memoised per configuration
+    def _fk(self, q: FloatArray) -> FloatArray:
+        """``model.fk(q)``, reused while ``q`` is bit-identical (the caller must not modify the result)."""
+        key = q.tobytes()
+        T = self._fk_cache.get(key)
+        if T is None:
+            if len(self._fk_cache) >= _CACHE_SIZE:
+                self._fk_cache.clear()
+            T = self.model.fk(q)
+            self._fk_cache[key] = T
+        return T
+
+    def _jacobian_cond(self, q: FloatArray) -> tuple[FloatArray, float]:
+        """``(model.jacobian(q), its condition number)``, reused while ``q`` is bit-identical."""
+        key = q.tobytes()
+        hit = self._jac_cache.get(key)
+        if hit is None:
+            if len(self._jac_cache) >= _CACHE_SIZE:
+                self._jac_cache.clear()
+            J = self.model.jacobian(q)
+            hit = (J, condition_number(J))
+            self._jac_cache[key] = hit
+        return hit
+
     # ------------------------------------------------------------ the filter
-    def _event(self, kind: str, detail: str, t_s: float, fired: list[SafetyEvent], now: set[str]) -> None:
+    def _event(self, kind: str, detail: Detail, t_s: float, fired: list[SafetyEvent], now: set[str]) -> None:
         now.add(kind)
         self.counts[kind] += 1
         if kind not in self._active:
-            fired.append(SafetyEvent(kind, detail, t_s))
+            fired.append(SafetyEvent(kind, detail(), t_s))
 
-    def _inside_box(self, p: FloatArray, lo: FloatArray, hi: FloatArray) -> bool:
-        return bool(np.all(p >= lo) and np.all(p <= hi))
+    @staticmethod
+    def _inside_box(p: FloatArray, lo: FloatArray, hi: FloatArray) -> bool:
+        return bool((p >= lo).all() and (p <= hi).all())
 
     def filter(self, q_setpoint_rad: FloatArray, t_s: float, last_target_t_s: float | None) -> SafetyDecision:
         """The command for this cycle from the planner's setpoint.
@@ -202,12 +281,15 @@ class SafetyEnvelope:
         target: FloatArray | None = None
         halted = False
         speed_scale = 1.0
-        if q_set.shape != (6,) or not np.all(np.isfinite(q_set)):
-            self._event("nan_setpoint", "non-finite setpoint: decelerating to rest", t_s, fired, now)
+        if q_set.shape != (6,) or not np.isfinite(q_set).all():
+            self._event("nan_setpoint", lambda: "non-finite setpoint: decelerating to rest", t_s, fired, now)
             halted = True
         elif last_target_t_s is None or t_s - last_target_t_s > cfg.stale_target_s:
-            age = "none yet" if last_target_t_s is None else f"{t_s - last_target_t_s:.3f} s old"
-            self._event("stale_target_halt", f"no fresh target ({age}): decelerating to rest", t_s, fired, now)
+            def stale_detail() -> str:
+                age = "none yet" if last_target_t_s is None else f"{t_s - last_target_t_s:.3f} s old"
+                return f"no fresh target ({age}): decelerating to rest"
+
+            self._event("stale_target_halt", stale_detail, t_s, fired, now)
             halted = True
         else:
             target = self._clamp_target(q_set, t_s, fired, now)
@@ -225,22 +307,22 @@ class SafetyEnvelope:
 
         # acceleration limit (direction of the change kept)
         dv = v_des - self._v
-        ratio = float(np.max(np.abs(dv))) / (self.a_max_rad_s2 * dt)
+        ratio = float(np.abs(dv).max()) / (self.a_max_rad_s2 * dt)
         if ratio > 1.0:
             dv /= ratio
             if not halted:
-                self._event("joint_accel_clamped", f"joint acceleration {ratio:.2f}× the limit scaled down",
+                self._event("joint_accel_clamped", lambda: f"joint acceleration {ratio:.2f}× the limit scaled down",
                             t_s, fired, now)
         v_new = self._v + dv
         q_new = self._q + v_new * dt
         # the joint limits themselves are hard
-        if np.any(q_new < self.q_lo_hard) or np.any(q_new > self.q_hi_hard):
-            self._event("joint_position_clamped", "command at a hard joint limit: held", t_s, fired, now)
+        if (q_new < self.q_lo_hard).any() or (q_new > self.q_hi_hard).any():
+            self._event("joint_position_clamped", lambda: "command at a hard joint limit: held", t_s, fired, now)
             q_new = np.clip(q_new, self.q_lo_hard, self.q_hi_hard)
             v_new = (q_new - self._q) / dt
-        p_new = self.model.fk(q_new)[:3, 3]
+        p_new = self._fk(q_new)[:3, 3]
         if not self._inside_box(p_new, self.box_lo_m, self.box_hi_m):
-            self._event("workspace_hold", f"command TCP {np.round(p_new, 3).tolist()} m outside the box: held",
+            self._event("workspace_hold", lambda: f"command TCP {np.round(p_new, 3).tolist()} m outside the box: held",
                         t_s, fired, now)
             q_new = self._q.copy()
             v_new = np.zeros(6)
@@ -254,22 +336,24 @@ class SafetyEnvelope:
                       now: set[str]) -> FloatArray | None:
         """The setpoint inside the (shrunk) joint limits and workspace box; None when none is reachable."""
         target = q_set
-        if np.any(q_set < self.q_lo) or np.any(q_set > self.q_hi):
-            j = int(np.argmax(np.maximum(self.q_lo - q_set, q_set - self.q_hi)))
-            self._event("joint_position_clamped", f"joint {j + 1} setpoint {math.degrees(q_set[j]):.1f}° clamped "
-                        "into its limits", t_s, fired, now)
+        if (q_set < self.q_lo).any() or (q_set > self.q_hi).any():
+            def clamp_detail() -> str:
+                j = int(np.argmax(np.maximum(self.q_lo - q_set, q_set - self.q_hi)))
+                return f"joint {j + 1} setpoint {math.degrees(q_set[j]):.1f}° clamped into its limits"
+
+            self._event("joint_position_clamped", clamp_detail, t_s, fired, now)
             target = np.clip(q_set, self.q_lo, self.q_hi)
-        T = self.model.fk(target)
+        T = self._fk(target)
         p = T[:3, 3]
         if not self._inside_box(p, self.inner_lo_m, self.inner_hi_m):
             p_in = np.clip(p, self.inner_lo_m, self.inner_hi_m)
-            self._event("workspace", f"setpoint TCP {np.round(p, 3).tolist()} m clamped to "
+            self._event("workspace", lambda: f"setpoint TCP {np.round(p, 3).tolist()} m clamped to "
                         f"{np.round(p_in, 3).tolist()} m", t_s, fired, now)
             T_in = T.copy()
             T_in[:3, 3] = p_in
             q_in = self.model.ik_nearest(T_in, target)
-            if q_in is None or np.any(q_in < self.q_lo) or np.any(q_in > self.q_hi):
-                self._event("workspace_unreachable", "clamped TCP has no IK inside the limits: decelerating",
+            if q_in is None or (q_in < self.q_lo).any() or (q_in > self.q_hi).any():
+                self._event("workspace_unreachable", lambda: "clamped TCP has no IK inside the limits: decelerating",
                             t_s, fired, now)
                 return None
             target = q_in
@@ -284,54 +368,46 @@ class SafetyEnvelope:
         is closed no faster than a braking curve allows, so a setpoint that stops is reached without overshoot and
         a setpoint stream that already respects the limits passes unchanged.
         """
-        dt = self.dt_s
-        v_set = np.zeros(6)
-        if self._q_set_prev is not None:
-            v_try = (target - self._q_set_prev) / dt
-            if np.all(np.abs(v_try) <= self.v_max_rad_s):
-                v_set = v_try
+        prev = self._q_set_prev
+        v_des, scale_speed = _velocity_toward(target, target if prev is None else prev, prev is not None, self._q,
+                                              self.v_max_rad_s, float(self.a_max_rad_s2), self.dt_s)
         self._q_set_prev = target
-        gap = target - self._q - v_set * dt
-        a = self.a_max_rad_s2
-        # braking curve: the closing speed from which a discrete stop at `a` ends exactly on the setpoint
-        v_gap = np.sign(gap) * a * (np.sqrt(0.25 * dt * dt + 2.0 * np.abs(gap) / a) - 0.5 * dt)
-        v_des = v_set + np.where(np.abs(v_gap) * dt < np.abs(gap), v_gap, gap / dt)
-        mag = np.abs(v_des)
-        if not np.any(mag > 0.0):
+        if scale_speed == math.inf:
             return v_des, 1.0
-        moving = mag > 0.0
-        scale_speed = float(np.min(self.v_max_rad_s[moving] / mag[moving]))
         if scale_speed < 1.0:
-            self._event("joint_velocity_clamped", f"joint speed {1 / scale_speed:.2f}× the limit scaled down",
+            self._event("joint_velocity_clamped", lambda: f"joint speed {1 / scale_speed:.2f}× the limit scaled down",
                         t_s, fired, now)
             v_des = v_des * scale_speed
-        J = self.model.jacobian(self._q)
-        v_tcp = float(np.linalg.norm(J[:3] @ v_des))
-        if v_tcp > self.config.max_tcp_speed_m_s:
-            self._event("tcp_speed_clamped", f"TCP speed {v_tcp:.3f} m/s capped at {self.config.max_tcp_speed_m_s} "
-                        "m/s", t_s, fired, now)
-            v_des = v_des * (self.config.max_tcp_speed_m_s / v_tcp)
-        speed_scale = self._singularity_scale(J, v_des, t_s, fired, now)
+        J, cond = self._jacobian_cond(self._q)
+        v_lin = J[:3] @ v_des
+        v_tcp = math.sqrt(float(v_lin @ v_lin))
+        cap = self.config.max_tcp_speed_m_s
+        if v_tcp > cap:
+            self._event("tcp_speed_clamped", lambda: f"TCP speed {v_tcp:.3f} m/s capped at {cap} m/s",
+                        t_s, fired, now)
+            v_des = v_des * (cap / v_tcp)
+        speed_scale = self._singularity_scale(cond, v_des, t_s, fired, now)
         return v_des * speed_scale, speed_scale
 
-    def _singularity_scale(self, J: FloatArray, v_des: FloatArray, t_s: float, fired: list[SafetyEvent],
+    def _singularity_scale(self, cond: float, v_des: FloatArray, t_s: float, fired: list[SafetyEvent],
                            now: set[str]) -> float:
+        """MoveIt Servo's scale from the condition number ``cond`` of the Jacobian at the last command."""
         cfg = self.config
-        cond = condition_number(J)
         if cond <= cfg.singularity_slow_from:
             return 1.0
         step = v_des * self.dt_s
-        norm = float(np.max(np.abs(step)))
+        norm = float(np.abs(step).max())
         if norm <= 0.0:
             return 1.0
         probe = self._q + step * (1e-3 / norm)  # a 1 mrad probe along the motion
-        cond_ahead = condition_number(self.model.jacobian(probe))
+        cond_ahead = self._jacobian_cond(probe)[1]
         if cond_ahead <= cond:
             return 1.0  # moving away from the singularity: full speed
         if cond >= cfg.singularity_halt_at:
-            self._event("singularity_halt", f"Jacobian condition number {cond:.1f} ≥ {cfg.singularity_halt_at}: "
+            self._event("singularity_halt", lambda: f"Jacobian condition number {cond:.1f} ≥ {cfg.singularity_halt_at}: "
                         "halted", t_s, fired, now)
             return 0.0
         scale = (cfg.singularity_halt_at - cond) / (cfg.singularity_halt_at - cfg.singularity_slow_from)
-        self._event("singularity_slow", f"Jacobian condition number {cond:.1f}: speed × {scale:.2f}", t_s, fired, now)
+        self._event("singularity_slow", lambda: f"Jacobian condition number {cond:.1f}: speed × {scale:.2f}",
+                    t_s, fired, now)
         return float(scale)

@@ -7,9 +7,11 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from follow import rosmsg
 from follow.cameras import open_camera
 from follow.errors import FollowError
 from follow.evaluate import Trajectory
@@ -25,6 +27,22 @@ Progress = Callable[[int, int], None]
 
 BYTES_PER_FRAME_ESTIMATE = 300_000  # a compressed 512×424 depth frame with its camera info, with margin
 UNBOUNDED_ESTIMATE_S = 10.0  # free space demanded up front when the session length is unknown (live camera)
+
+
+def color_topic_for(depth_topic: str) -> str:
+    """The registered colour topic beside a depth topic (iai_kinect2: ``/kinect2/sd/image_color_rect``)."""
+    return depth_topic.rsplit("/", 1)[0] + "/image_color_rect"
+
+
+def bgra_image_msg(bgrx: np.ndarray, stamp_s: float, frame_id: str) -> Any:
+    """sensor_msgs/Image ``bgra8`` of an (H, W, 4) uint8 image (libfreenect2's registered colour is BGRX)."""
+    t = rosmsg.typestore().types
+    ns = max(0, round(stamp_s * 1e9))
+    header = t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
+                                      frame_id=frame_id)
+    h, w = bgrx.shape[:2]
+    return t[rosmsg.IMAGE](header=header, height=h, width=w, encoding="bgra8", is_bigendian=0, step=w * 4,
+                           data=np.ascontiguousarray(bgrx, dtype=np.uint8).reshape(-1))
 
 
 def expected_frames(camera: CameraConfig) -> int | None:
@@ -132,6 +150,10 @@ def record(profile: Profile, output: str | Path, *, force: bool = False, progres
             if pacer is not None and not pacer.admit(frame.stamp_s):
                 continue
             recorder.write_depth(frame, cam.depth_topic_name, cam.info_topic_name)
+            color = getattr(camera, "registered_bgrx", None) if cam.registered_color else None
+            if color is not None:
+                recorder.write(color_topic_for(cam.depth_topic_name), rosmsg.IMAGE,
+                               bgra_image_msg(color, frame.stamp_s, frame.info.frame_id), frame.stamp_s)
             if frame.true_tip_m is not None:
                 recorder.write_point(TRUE_TIP_TOPIC, frame.stamp_s, frame.true_tip_m, frame.info.frame_id)
                 stamps.append(frame.stamp_s)

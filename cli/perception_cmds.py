@@ -1,0 +1,156 @@
+"""`follow filter` and `follow view`: one frame or cloud through a profile's perception chain, for people and scripts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from cli.options import ForceOpt, JsonOpt, ProfileOpt, SetOpt, resolve_profile
+from cli.render import console, err_console, print_json
+
+if TYPE_CHECKING:
+    from follow.inspect_tools import FilterSummary, ImageIntrinsics
+
+InputArg = Annotated[Path, typer.Argument(help="A .pcd cloud, a depth image (.png .tif .tiff .pgm .npy) or an .mcap "
+                                               "recording.")]
+FrameOpt = Annotated[int | None, typer.Option("--frame", min=0, help="Frame of a recording (from 0; default 0).")]
+DepthTopicOpt = Annotated[str | None, typer.Option("--depth-topic", help="Depth Image topic of a recording.")]
+FxOpt = Annotated[float | None, typer.Option("--fx", help="Depth image: focal length x, pixels.")]
+FyOpt = Annotated[float | None, typer.Option("--fy", help="Depth image: focal length y, pixels (default: fx).")]
+CxOpt = Annotated[float | None, typer.Option("--cx", help="Depth image: principal point x, pixels.")]
+CyOpt = Annotated[float | None, typer.Option("--cy", help="Depth image: principal point y, pixels.")]
+UnitOpt = Annotated[float | None, typer.Option("--depth-unit", help="Depth image: metres per count (default 0.001 "
+                                                                    "for 16-bit, 1.0 for float; SR305: 0.000125).")]
+VoxelOpt = Annotated[str | None, typer.Option("--voxel", help="VoxelGrid leaf, m (e.g. 0.01), or off.")]
+SorOpt = Annotated[str | None, typer.Option("--sor", help="StatisticalOutlierRemoval K,STD (e.g. 25,1.0), or off.")]
+RorOpt = Annotated[str | None, typer.Option("--ror", help="RadiusOutlierRemoval RADIUS,MIN (e.g. 0.02,14), or off.")]
+CropOpt = Annotated[str | None, typer.Option("--crop", help="Depth crop MIN,MAX, m (e.g. 0.5,1.85), or off.")]
+BackendOpt = Annotated[str | None, typer.Option("--backend", help="exact (PCL rules) or fast (organized image).")]
+NearestOpt = Annotated[str | None, typer.Option("--nearest", help="raw (nearest point) or robust (supported).")]
+
+
+def _intrinsics(fx: float | None, fy: float | None, cx: float | None, cy: float | None,
+                depth_unit: float | None) -> ImageIntrinsics:
+    from follow.inspect_tools import ImageIntrinsics
+
+    return ImageIntrinsics(fx=fx, fy=fy, cx=cx, cy=cy, depth_unit_m=depth_unit)
+
+
+def _point(p: np.ndarray | None) -> str:
+    if p is None:
+        return "—"
+    return f"({p[0]:+.4f}, {p[1]:+.4f}, {p[2]:+.4f}) m, range {float(np.linalg.norm(p)):.4f} m"
+
+
+def filter_table(s: FilterSummary) -> Table:
+    """Points and compute time after each stage, like PCL's command-line tools report them."""
+    table = Table()
+    for col in ("stage", "points", "ms"):
+        table.add_column(col, justify="right")
+    # the "cloud" time (depth → points, NaNs dropped) belongs to the "valid" count
+    timed = {("valid" if k == "cloud" else k): v for k, v in s.stage_ms.items()}
+    for name, n in s.stage_points.items():
+        ms = timed.get(name)
+        table.add_row(name, f"{n:,}", f"{ms:.3f}" if ms is not None else "")
+    for name in (k for k in timed if k not in s.stage_points):
+        table.add_row(name, "", f"{timed[name]:.3f}")
+    table.add_row("[bold]total[/bold]", "", f"[bold]{s.total_ms:.3f}[/bold]")
+    return table
+
+
+def filter_cmd(
+    source: InputArg,
+    output: Annotated[Path | None, typer.Option("--output", "-o", help="The filtered cloud (PCD) to write.")] = None,
+    profile: ProfileOpt = "robust",
+    overrides: SetOpt = None,
+    voxel: VoxelOpt = None,
+    sor: SorOpt = None,
+    ror: RorOpt = None,
+    crop: CropOpt = None,
+    backend: BackendOpt = None,
+    nearest: NearestOpt = None,
+    frame: FrameOpt = None,
+    depth_topic: DepthTopicOpt = None,
+    fx: FxOpt = None,
+    fy: FyOpt = None,
+    cx: CxOpt = None,
+    cy: CyOpt = None,
+    depth_unit: UnitOpt = None,
+    data_format: Annotated[str, typer.Option("--format", help="PCD data: binary, ascii or binary_compressed.")]
+    = "binary",
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Run a profile's filter chain on one cloud or frame; write the filtered cloud; print points per stage."""
+    from follow.inspect_tools import filter_input, stage_overrides
+
+    extra = stage_overrides(voxel=voxel, sor=sor, ror=ror, crop=crop, backend=backend, nearest=nearest)
+    prof = resolve_profile(profile, [*extra, *(overrides or [])])
+    s = filter_input(prof, source, output, frame_index=frame, depth_topic=depth_topic,
+                     intrinsics=_intrinsics(fx, fy, cx, cy, depth_unit), data_format=data_format, force=force)
+    if as_json:
+        print_json(s.to_dict())
+        return
+    frame_text = f" frame {s.frame_index}" if s.frame_index is not None else ""
+    console.print(f"{s.source}{frame_text} through profile {s.profile} ({s.backend} backend)", highlight=False)
+    console.print(filter_table(s))
+    console.print(f"raw nearest point: {_point(s.raw_nearest_m)}", highlight=False)
+    if s.target_m is not None:
+        console.print(f"target: {_point(s.target_m)}, confidence {s.confidence:.2f}", highlight=False)
+    else:
+        console.print(f"target: none ({s.reason})", highlight=False)
+    if s.target_error_mm is not None:
+        raw = f", raw nearest {s.raw_error_mm:.1f} mm" if s.raw_error_mm is not None else ""
+        console.print(f"error vs ground truth: {s.target_error_mm:.2f} mm{raw}", highlight=False)
+    for note in s.notes:
+        err_console.print(f"[yellow]note:[/yellow] {note}")
+    if s.output is not None:
+        console.print(f"wrote {s.output} ({s.points_written:,} points)", highlight=False)
+
+
+def view_cmd(
+    source: InputArg,
+    output: Annotated[Path, typer.Option("--output", "-o", help="The image to write (PNG).")],
+    profile: ProfileOpt = "robust",
+    overrides: SetOpt = None,
+    voxel: VoxelOpt = None,
+    sor: SorOpt = None,
+    ror: RorOpt = None,
+    crop: CropOpt = None,
+    backend: BackendOpt = None,
+    nearest: NearestOpt = None,
+    frame: FrameOpt = None,
+    depth_topic: DepthTopicOpt = None,
+    fx: FxOpt = None,
+    fy: FyOpt = None,
+    cx: CxOpt = None,
+    cy: CyOpt = None,
+    depth_unit: UnitOpt = None,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Draw one depth frame with the raw nearest pixel and the profile's chosen target marked."""
+    from follow.inspect_tools import stage_overrides, view_input
+
+    extra = stage_overrides(voxel=voxel, sor=sor, ror=ror, crop=crop, backend=backend, nearest=nearest)
+    prof = resolve_profile(profile, [*extra, *(overrides or [])])
+    s = view_input(prof, source, output, frame_index=frame, depth_topic=depth_topic,
+                   intrinsics=_intrinsics(fx, fy, cx, cy, depth_unit), force=force)
+    if as_json:
+        print_json(s.to_dict())
+        return
+    raw = f"pixel ({s.raw_nearest_px[0]:.0f}, {s.raw_nearest_px[1]:.0f})" if s.raw_nearest_px else "none"
+    target = (f"pixel ({s.target_px[0]:.0f}, {s.target_px[1]:.0f}), confidence {s.confidence:.2f}"
+              if s.target_px else f"none ({s.reason})")
+    console.print(f"raw nearest: {raw}; target: {target}", highlight=False)
+    console.print(f"wrote {s.output}", highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the `filter` and `view` commands to the app."""
+    app.command("filter")(filter_cmd)
+    app.command("view")(view_cmd)

@@ -1,0 +1,556 @@
+"""The library behind `follow filter` and `follow view`: load one frame or cloud, run a profile's chain on it,
+write the filtered cloud (PCD) or a picture of the frame with the raw nearest pixel and the chosen target.
+
+Inputs: a PCD file (organized or not), a depth image (16-bit PNG, TIFF, PGM or ``.npy``; intrinsics and depth unit
+given as :class:`ImageIntrinsics`), or frame N of a depth recording (any ROS 2 MCAP that ``replay`` reads).
+An I/O module: it reads and writes files; every user error is a :class:`~follow.errors.FollowError`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from follow.errors import ConfigError, RecordingError
+from follow.frames import CameraInfo, DepthFrame, Float32Array, FloatArray, depth_to_points, project
+from follow.pcd import read_pcd, write_pcd
+from follow.perception import Detection, make_pipeline
+from follow.perception.cloud import crop_depth, finite_mask
+from follow.perception.outliers import warm_up as warm_up_outliers
+from follow.perception.pipeline import run_cloud_chain, surface_density
+from follow.profile import PerceptionConfig, Profile
+from follow.recording import TRUE_TIP_TOPIC, check_writable, iter_messages, open_recording
+from follow.rosmsg import stamp_of
+
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".pgm", ".npy")
+PCD_SUFFIXES = (".pcd",)
+RECORDING_SUFFIXES = (".mcap",)
+PCD_FORMATS = ("binary", "ascii", "binary_compressed")
+# an organized cloud is treated as a pinhole image when x/z and y/z are linear in u and v to this RMS (rad)
+PINHOLE_FIT_TOL = 1e-4
+
+
+@dataclass(frozen=True)
+class ImageIntrinsics:
+    """Intrinsics (pixels) and depth unit (metres per count) given for a depth image; None = not given.
+
+    For a 512×424 image every missing value defaults to the Kinect v2 depth camera's; otherwise ``fx``, ``cx`` and
+    ``cy`` are required (``fy`` defaults to ``fx``). The depth unit defaults to 0.001 (mm) for integer images and
+    1.0 for float images (metres).
+    """
+
+    fx: float | None = None
+    fy: float | None = None
+    cx: float | None = None
+    cy: float | None = None
+    depth_unit_m: float | None = None
+
+    def given(self) -> bool:
+        """True when any focal length or principal point was given."""
+        return any(v is not None for v in (self.fx, self.fy, self.cx, self.cy))
+
+    def camera_info(self, width: int, height: int, source: str) -> CameraInfo:
+        """CameraInfo for a ``width`` × ``height`` image; a ConfigError naming the missing values."""
+        base = CameraInfo.kinect2_sd()
+        if (width, height) == (base.width, base.height):
+            fx = self.fx if self.fx is not None else base.fx
+            fy = self.fy if self.fy is not None else (self.fx if self.fx is not None else base.fy)
+            cx = self.cx if self.cx is not None else base.cx
+            cy = self.cy if self.cy is not None else base.cy
+        else:
+            missing = [f"--{n}" for n in ("fx", "cx", "cy") if getattr(self, n) is None]
+            if missing:
+                raise ConfigError(f"{source} is {width}×{height} and needs intrinsics ({' '.join(missing)} not given)",
+                                  "pass --fx --fy --cx --cy in pixels (only 512×424 Kinect v2 frames have defaults)")
+            assert self.fx is not None and self.cx is not None and self.cy is not None
+            fx, cx, cy = self.fx, self.cx, self.cy
+            fy = self.fy if self.fy is not None else fx
+        if not (fx > 0 and fy > 0 and math.isfinite(fx) and math.isfinite(fy)):
+            raise ConfigError(f"focal lengths must be positive (fx {fx}, fy {fy})", "check --fx / --fy")
+        return CameraInfo(width, height, float(fx), float(fy), float(cx), float(cy), frame_id="camera_depth_optical")
+
+    def unit_for(self, depth: np.ndarray) -> float:
+        """The depth unit (m per count) for an image of ``depth``'s type."""
+        if self.depth_unit_m is not None:
+            if not (self.depth_unit_m > 0 and math.isfinite(self.depth_unit_m)):
+                raise ConfigError(f"--depth-unit must be a positive number of metres per count, got "
+                                  f"{self.depth_unit_m}", "e.g. --depth-unit 0.001 for millimetres")
+            return float(self.depth_unit_m)
+        return 1.0 if depth.dtype.kind == "f" else 0.001
+
+
+def _numbers(option: str, text: str, count: int, example: str) -> list[float]:
+    parts = [t for t in text.replace(" ", "").split(",") if t]
+    try:
+        values = [float(t) for t in parts]
+    except ValueError:
+        values = []
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise ConfigError(f"{option} {text!r}: expected {count} number{'s' if count > 1 else ''} separated by commas",
+                          f"e.g. {option} {example}, or {option} off")
+    return values
+
+
+def stage_overrides(*, voxel: str | None = None, sor: str | None = None, ror: str | None = None,
+                    crop: str | None = None, backend: str | None = None, nearest: str | None = None) -> list[str]:
+    """Profile overrides (``--set`` form) for the plain options of `follow filter` / `follow view`.
+
+    ``voxel`` "LEAF_M", ``sor`` "K,STD_MUL", ``ror`` "RADIUS_M,MIN_NEIGHBOURS", ``crop`` "MIN_M,MAX_M"; "off" disables
+    a stage. ``backend`` exact|fast, ``nearest`` raw|robust. Values are checked again by the profile loader.
+    """
+    out: list[str] = []
+    if voxel is not None:
+        if voxel.strip().lower() == "off":
+            out.append("perception.voxel.enabled=false")
+        else:
+            (leaf,) = _numbers("--voxel", voxel, 1, "0.01")
+            out += ["perception.voxel.enabled=true", f"perception.voxel.leaf_m={leaf!r}"]
+    if sor is not None:
+        if sor.strip().lower() == "off":
+            out.append("perception.sor.enabled=false")
+        else:
+            k, mul = _numbers("--sor", sor, 2, "25,1.0")
+            if k != int(k):
+                raise ConfigError(f"--sor {sor!r}: k must be a whole number of neighbours", "e.g. --sor 25,1.0")
+            out += ["perception.sor.enabled=true", f"perception.sor.k={int(k)}", f"perception.sor.std_mul={mul!r}"]
+    if ror is not None:
+        if ror.strip().lower() == "off":
+            out.append("perception.ror.enabled=false")
+        else:
+            r, m = _numbers("--ror", ror, 2, "0.02,14")
+            if m != int(m):
+                raise ConfigError(f"--ror {ror!r}: the neighbour count must be a whole number", "e.g. --ror 0.02,14")
+            out += ["perception.ror.enabled=true", f"perception.ror.radius_m={r!r}",
+                    f"perception.ror.min_neighbors={int(m)}"]
+    if crop is not None:
+        if crop.strip().lower() == "off":
+            out.append("perception.crop.enabled=false")
+        else:
+            lo, hi = _numbers("--crop", crop, 2, "0.5,1.85")
+            out += ["perception.crop.enabled=true", f"perception.crop.min_depth_m={lo!r}",
+                    f"perception.crop.max_depth_m={hi!r}"]
+    if backend is not None:
+        out.append(f"perception.backend={backend}")
+    if nearest is not None:
+        out.append(f"perception.nearest.method={nearest}")
+    return out
+
+
+@dataclass
+class LoadedInput:
+    """One input ready for the chain.
+
+    Attributes:
+        path: the file.
+        kind: ``pcd``, ``depth-image`` or ``recording``.
+        frame: a depth frame (depth images, recordings, organized pinhole PCDs), else None.
+        cloud_m: the PCD's own points (``(H, W, 3)`` or ``(N, 3)`` float32, m, NaN kept), else None.
+        frame_index: the recording frame read (None for other inputs).
+    """
+
+    path: Path
+    kind: str
+    frame: DepthFrame | None
+    cloud_m: Float32Array | None = None
+    frame_index: int | None = None
+
+    @property
+    def info(self) -> CameraInfo | None:
+        """The intrinsics, when the input is (or was fitted as) a depth image."""
+        return self.frame.info if self.frame is not None else None
+
+
+def read_depth_image(path: Path) -> NDArray[np.uint16] | Float32Array:
+    """A single-channel depth image as ``uint16`` counts or ``float32``; RecordingError for colour/8-bit files."""
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            data = np.load(path, allow_pickle=False)
+        elif suffix in (".tif", ".tiff"):
+            import tifffile
+
+            data = tifffile.imread(path)
+        else:
+            from PIL import Image
+
+            with Image.open(path) as image:
+                data = np.asarray(image)
+    except Exception as exc:
+        raise RecordingError(f"cannot read {path} as an image ({type(exc).__name__}: {exc})",
+                             "give a 16-bit PNG, TIFF, PGM or .npy depth image") from None
+    if data.ndim != 2:
+        raise RecordingError(f"{path} has shape {data.shape}, not a single-channel depth image",
+                             "give the 16-bit depth image, not a colour one")
+    if data.dtype in (np.uint8, np.int8, np.bool_):
+        raise RecordingError(f"{path} is an 8-bit image, not depth", "give a 16-bit (or float) depth image")
+    if data.dtype.kind == "f":
+        return np.ascontiguousarray(data, dtype=np.float32)
+    if data.size and (int(data.min()) < 0 or int(data.max()) > 65535):
+        raise RecordingError(f"{path} holds values outside 0…65535", "give a 16-bit depth image")
+    return np.ascontiguousarray(data, dtype=np.uint16)
+
+
+def fit_pinhole(cloud_m: Float32Array) -> CameraInfo | None:
+    """Intrinsics of an organized ``(H, W, 3)`` cloud made by a pinhole depth camera, or None when it is not one.
+
+    Fits ``x/z = (u − cx)/fx`` and ``y/z = (v − cy)/fy`` by least squares over the finite points.
+    """
+    if cloud_m.ndim != 3 or cloud_m.shape[0] < 2 or cloud_m.shape[1] < 2:
+        return None
+    h, w = cloud_m.shape[:2]
+    ok = np.isfinite(cloud_m).all(axis=-1) & (cloud_m[..., 2] > 0)
+    if np.count_nonzero(ok) < 10:
+        return None
+    v, u = np.nonzero(ok)
+    p = cloud_m[ok].astype(np.float64)
+    focal: list[float] = []
+    centre: list[float] = []
+    for coord, slope_of in ((u, p[:, 0] / p[:, 2]), (v, p[:, 1] / p[:, 2])):
+        a = np.stack([coord.astype(np.float64), np.ones(len(coord))], axis=1)
+        (k, b), *_ = np.linalg.lstsq(a, slope_of, rcond=None)
+        rms = float(np.sqrt(np.mean((a @ np.array([k, b]) - slope_of) ** 2)))
+        if not (k > 0 and rms < PINHOLE_FIT_TOL):
+            return None
+        focal.append(1.0 / k)
+        centre.append(-b / k)
+    return CameraInfo(w, h, focal[0], focal[1], centre[0], centre[1], frame_id="camera_depth_optical")
+
+
+def _frame_of_cloud(cloud_m: Float32Array, info: CameraInfo) -> DepthFrame:
+    z = np.where(np.isfinite(cloud_m).all(axis=-1), cloud_m[..., 2], np.nan).astype(np.float32)
+    return DepthFrame(0.0, z, 1.0, info)
+
+
+def _recording_frame(path: Path, frame_index: int, depth_topic: str | None) -> DepthFrame:
+    reader = open_recording(path, depth_topic)
+    seen = 0
+    for frame in reader.frames():
+        if frame.index == frame_index:
+            if frame.true_tip_m is None:
+                frame.true_tip_m = _true_tip_at(path, frame.stamp_s)
+            return frame
+        seen += 1
+    raise RecordingError(f"{path} has {seen} depth frames on {reader.depth_topic}; there is no frame {frame_index}",
+                         f"choose --frame between 0 and {max(seen - 1, 0)}")
+
+
+def _true_tip_at(path: Path, stamp_s: float) -> FloatArray | None:
+    """The synthetic ground truth stamped ``stamp_s`` (s), wherever it lies in the file (it may follow its image)."""
+    for _, _, _, msg in iter_messages(path, {TRUE_TIP_TOPIC}):
+        if abs(stamp_of(msg) - stamp_s) < 1e-6:
+            return np.array([msg.point.x, msg.point.y, msg.point.z], dtype=np.float64)
+    return None
+
+
+def load_input(path: str | Path, *, frame_index: int | None = None, depth_topic: str | None = None,
+               intrinsics: ImageIntrinsics | None = None) -> LoadedInput:
+    """Read a PCD, a depth image or frame ``frame_index`` (default 0) of a depth recording.
+
+    Raises:
+        RecordingError: the file is missing, unreadable or of an unknown kind, or the frame does not exist.
+        ConfigError: a depth image lacks intrinsics, or an option does not apply to this input.
+    """
+    p = Path(path)
+    given = intrinsics or ImageIntrinsics()
+    if not p.exists():
+        raise RecordingError(f"{p} does not exist", "check the path")
+    if p.is_dir():
+        raise RecordingError(f"{p} is a directory", "give one PCD, depth image or MCAP recording")
+    suffix = p.suffix.lower()
+    if frame_index is not None and suffix not in RECORDING_SUFFIXES:
+        raise ConfigError(f"--frame applies to recordings (.mcap), not to {p.name}", "drop --frame")
+    if suffix in RECORDING_SUFFIXES:
+        if given.given() or given.depth_unit_m is not None:
+            raise ConfigError("--fx/--fy/--cx/--cy/--depth-unit apply to depth images, not to recordings",
+                              "a recording carries its CameraInfo and encoding; drop those options")
+        idx = 0 if frame_index is None else frame_index
+        if idx < 0:
+            raise ConfigError(f"--frame must be ≥ 0, got {idx}", "frames count from 0")
+        return LoadedInput(p, "recording", _recording_frame(p, idx, depth_topic), None, idx)
+    if suffix in PCD_SUFFIXES:
+        cloud = read_pcd(p).xyz()
+        info: CameraInfo | None = None
+        if cloud.ndim == 3:
+            h, w = cloud.shape[:2]
+            info = given.camera_info(w, h, str(p)) if given.given() else fit_pinhole(cloud)
+        return LoadedInput(p, "pcd", _frame_of_cloud(cloud, info) if info is not None else None, cloud)
+    if suffix in IMAGE_SUFFIXES:
+        depth = read_depth_image(p)
+        h, w = depth.shape
+        info = given.camera_info(w, h, str(p))
+        return LoadedInput(p, "depth-image", DepthFrame(0.0, depth, given.unit_for(depth), info))
+    raise RecordingError(f"{p}: unknown input type {p.suffix or '(no suffix)'}",
+                         "give a .pcd cloud, a depth image (.png .tif .tiff .pgm .npy) or an .mcap recording")
+
+
+@dataclass
+class FilterSummary:
+    """What `follow filter` did.
+
+    Attributes:
+        source, kind, frame_index: the input.
+        profile, backend: the profile's name and the backend that ran (``exact`` for unorganized clouds).
+        output: the PCD written (None when not written).
+        stage_points: points after each stage (``input``, ``valid``, ``crop``, ``voxel``, ``ror``, ``sor``).
+        stage_ms: compute time per stage (ms, one run after warm-up).
+        target_m, confidence, reason: the chosen target (camera frame, m), 0..1, why there is none.
+        raw_nearest_m: the plain nearest valid point of the unfiltered input (m).
+        true_tip_m: the ground truth of synthetic recordings, else None.
+        points_written: points in the output cloud.
+    """
+
+    source: Path
+    kind: str
+    frame_index: int | None
+    profile: str
+    backend: str
+    output: Path | None
+    stage_points: dict[str, int]
+    stage_ms: dict[str, float]
+    target_m: FloatArray | None
+    confidence: float
+    reason: str
+    raw_nearest_m: FloatArray | None
+    true_tip_m: FloatArray | None = None
+    points_written: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def total_ms(self) -> float:
+        """Sum of the stage times (ms)."""
+        return float(sum(self.stage_ms.values()))
+
+    @property
+    def target_error_mm(self) -> float | None:
+        """Distance from the target to the ground truth (mm), when both exist."""
+        return _dist_mm(self.target_m, self.true_tip_m)
+
+    @property
+    def raw_error_mm(self) -> float | None:
+        """Distance from the raw nearest point to the ground truth (mm), when both exist."""
+        return _dist_mm(self.raw_nearest_m, self.true_tip_m)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for ``--json``."""
+        return {"source": str(self.source), "kind": self.kind, "frame": self.frame_index, "profile": self.profile,
+                "backend": self.backend, "output": str(self.output) if self.output else None,
+                "points_written": self.points_written, "stage_points": self.stage_points,
+                "stage_ms": {k: round(v, 4) for k, v in self.stage_ms.items()}, "total_ms": round(self.total_ms, 4),
+                "target_m": _plain(self.target_m), "confidence": round(self.confidence, 4), "reason": self.reason,
+                "raw_nearest_m": _plain(self.raw_nearest_m), "true_tip_m": _plain(self.true_tip_m),
+                "target_error_mm": self.target_error_mm, "raw_error_mm": self.raw_error_mm, "notes": self.notes}
+
+
+def _plain(p: FloatArray | None) -> list[float] | None:
+    return None if p is None else [float(x) for x in p]
+
+
+def _dist_mm(a: FloatArray | None, b: FloatArray | None) -> float | None:
+    return None if a is None or b is None else float(np.linalg.norm(np.asarray(a) - np.asarray(b)) * 1000.0)
+
+
+def _filters_enabled(cfg: PerceptionConfig) -> bool:
+    return cfg.voxel.enabled or cfg.ror.enabled or cfg.sor.enabled
+
+
+def _warm(cfg: PerceptionConfig, loaded: LoadedInput) -> None:
+    """Load numba kernels and run the chain once on a tiny frame of the same kind, so the timed run is warm."""
+    if cfg.sor.enabled or cfg.ror.enabled:
+        warm_up_outliers()
+    if loaded.frame is not None and cfg.backend == "fast":
+        make_pipeline(cfg, loaded.frame.info)  # compiles/loads the fast kernels
+
+
+def run_chain(cfg: PerceptionConfig, loaded: LoadedInput) -> tuple[Detection, Float32Array, str]:
+    """Run the chain on a loaded input: the Detection (timed per stage), the filtered cloud, the backend that ran.
+
+    A depth frame goes through :func:`make_pipeline` as the engine runs it; a PCD's own points go through the exact
+    chain (:func:`run_cloud_chain`) so that the output is PCL's on that file, except that the fast backend's robust
+    target of an organized PCD comes from its depth image.
+    """
+    _warm(cfg, loaded)
+    timer = time.perf_counter
+    frame = loaded.frame
+    if loaded.cloud_m is None:
+        assert frame is not None
+        if cfg.backend == "fast" and not _filters_enabled(cfg):
+            det = make_pipeline(cfg, frame.info, timer).process(frame)
+            cloud = depth_to_points(frame.depth_m(), frame.info).reshape(-1, 3)
+            cloud = cloud[finite_mask(cloud)]
+            if cfg.crop.enabled:
+                cloud = crop_depth(cloud, cfg.crop.min_depth_m, cfg.crop.max_depth_m)
+            return det, cloud, "fast"
+        det = make_pipeline(cfg, frame.info, timer, keep_cloud=True).process(frame)
+        assert det.cloud_m is not None
+        return det, det.cloud_m, "exact"
+    leaf = cfg.voxel.leaf_m if cfg.voxel.enabled else None
+    density = surface_density(frame.info.fx, frame.info.fy, leaf) if frame is not None else None
+    det = run_cloud_chain(loaded.cloud_m, cfg, density, timer)
+    assert det.cloud_m is not None
+    cloud = det.cloud_m
+    if cfg.backend == "fast" and not _filters_enabled(cfg) and frame is not None:
+        fast = make_pipeline(cfg, frame.info, timer).process(frame)
+        fast.stage_points = det.stage_points
+        return fast, cloud, "fast"
+    return det, cloud, "exact"
+
+
+def filter_input(profile: Profile, source: str | Path, output: str | Path | None, *, frame_index: int | None = None,
+                 depth_topic: str | None = None, intrinsics: ImageIntrinsics | None = None,
+                 data_format: str = "binary", force: bool = False) -> FilterSummary:
+    """Run ``profile``'s perception chain on one input and write the filtered cloud as PCD (like PCL's tools).
+
+    Args:
+        profile: the resolved profile (its ``perception`` section is used).
+        source: a ``.pcd``, a depth image or an ``.mcap`` recording.
+        output: the PCD to write; None writes nothing.
+        frame_index: the recording frame (default 0).
+        depth_topic: the recording's depth topic when it has several.
+        intrinsics: intrinsics and depth unit of a depth image.
+        data_format: ``binary``, ``ascii`` or ``binary_compressed``.
+        force: overwrite an existing output.
+    """
+    if data_format not in PCD_FORMATS:
+        raise ConfigError(f"--format {data_format!r} is not a PCD data format", f"choose {', '.join(PCD_FORMATS)}")
+    out = Path(output) if output is not None else None
+    if out is not None:
+        check_writable(out, force)
+    loaded = load_input(source, frame_index=frame_index, depth_topic=depth_topic, intrinsics=intrinsics)
+    cfg = profile.perception
+    notes = []
+    if loaded.kind == "pcd" and loaded.frame is None and cfg.backend == "fast":
+        notes.append("the fast backend needs an organized pinhole cloud; the exact backend ran")
+    if loaded.kind == "pcd" and loaded.frame is None and cfg.nearest.method == "robust":
+        notes.append("no intrinsics for this cloud: the robust target needs min_support points only")
+    det, cloud, backend = run_chain(cfg, loaded)
+    if out is not None:
+        write_pcd(out, cloud, data_format=data_format)
+    truth = loaded.frame.true_tip_m if loaded.frame is not None else None
+    return FilterSummary(loaded.path, loaded.kind, loaded.frame_index, profile.name, backend, out,
+                         dict(det.stage_points), dict(det.stage_ms), det.point_m, det.confidence, det.reason,
+                         det.raw_nearest_m, truth, len(cloud), notes)
+
+
+@dataclass
+class ViewSummary:
+    """What `follow view` drew: pixels ``(u, v)`` and points (m) of the raw nearest pixel, the target, the truth."""
+
+    source: Path
+    frame_index: int | None
+    profile: str
+    output: Path
+    raw_nearest_px: tuple[float, float] | None
+    raw_nearest_m: FloatArray | None
+    target_px: tuple[float, float] | None
+    target_m: FloatArray | None
+    confidence: float
+    reason: str
+    true_tip_px: tuple[float, float] | None = None
+    true_tip_m: FloatArray | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for ``--json``."""
+        return {"source": str(self.source), "frame": self.frame_index, "profile": self.profile,
+                "output": str(self.output), "raw_nearest_px": self.raw_nearest_px,
+                "raw_nearest_m": _plain(self.raw_nearest_m), "target_px": self.target_px,
+                "target_m": _plain(self.target_m), "confidence": round(self.confidence, 4), "reason": self.reason,
+                "true_tip_px": self.true_tip_px, "true_tip_m": _plain(self.true_tip_m),
+                "target_error_mm": _dist_mm(self.target_m, self.true_tip_m)}
+
+
+def _px(p: FloatArray | None, info: CameraInfo) -> tuple[float, float] | None:
+    if p is None or not (p[2] > 0):
+        return None
+    uv = project(np.asarray(p, dtype=np.float64)[None, :], info)[0]
+    return float(uv[0]), float(uv[1])
+
+
+def view_input(profile: Profile, source: str | Path, output: str | Path, *, frame_index: int | None = None,
+               depth_topic: str | None = None, intrinsics: ImageIntrinsics | None = None,
+               force: bool = False) -> ViewSummary:
+    """Draw one depth frame with the raw nearest pixel and the profile's chosen target marked (a PNG for people).
+
+    Args: as :func:`filter_input`; ``output`` is the image to write (PNG, or any format matplotlib writes).
+    """
+    out = Path(output)
+    check_writable(out, force)
+    loaded = load_input(source, frame_index=frame_index, depth_topic=depth_topic, intrinsics=intrinsics)
+    if loaded.frame is None:
+        raise ConfigError(f"{loaded.path} is an unorganized cloud: there is no image to draw",
+                          "give a depth image, a recording, or an organized PCD (or use `follow filter`)")
+    det, _, backend = run_chain(profile.perception, loaded)
+    frame = loaded.frame
+    info = frame.info
+    s = ViewSummary(loaded.path, loaded.frame_index, profile.name, out, _px(det.raw_nearest_m, info),
+                    det.raw_nearest_m, _px(det.point_m, info), det.point_m, det.confidence, det.reason,
+                    _px(frame.true_tip_m, info), frame.true_tip_m)
+    title = f"{loaded.path.name}" + (f" frame {loaded.frame_index}" if loaded.frame_index is not None else "") + \
+        f" — profile {profile.name} ({backend})"
+    draw_view(frame.depth_m(), s, profile.perception, info.fx, title, out)
+    return s
+
+
+def draw_view(depth_m: Float32Array, s: ViewSummary, cfg: PerceptionConfig, fx_px: float, title: str,
+              path: Path) -> None:
+    """Write the depth image (turbo colormap, near = red, invalid = black) with the markers and a legend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h, w = depth_m.shape
+    valid = np.isfinite(depth_m)
+    with np.errstate(invalid="ignore"):
+        inside = valid & ((depth_m >= cfg.crop.min_depth_m) & (depth_m <= cfg.crop.max_depth_m)
+                          if cfg.crop.enabled else valid)
+    shown = depth_m[inside]
+    # colours span the depths actually seen in the crop, so near and far parts of a person differ visibly
+    lo, hi = (float(np.percentile(shown, 0.5)), float(np.percentile(shown, 99.5))) if shown.size else (0.0, 1.0)
+    fig_w = 9.0
+    fig, ax = plt.subplots(figsize=(fig_w, fig_w * h / w * 0.92 + 1.0), dpi=110)
+    ax.imshow(np.where(valid & ~inside, 0.6, np.nan), cmap="gray", vmin=0.0, vmax=1.0, interpolation="nearest")
+    ax.set_facecolor("black")
+    im = ax.imshow(np.ma.masked_where(~inside, depth_m), cmap="turbo_r", vmin=lo, vmax=max(hi, lo + 1e-3),
+                   interpolation="nearest")
+    bar = fig.colorbar(im, ax=ax, fraction=0.035, pad=0.02)
+    bar.set_label("depth z (m); black: no reading" + ("; grey: outside the crop" if cfg.crop.enabled else ""))
+    if s.raw_nearest_px is not None and s.raw_nearest_m is not None:
+        u, v = s.raw_nearest_px
+        ax.scatter([u], [v], s=160, marker="X", c="magenta", edgecolors="white", linewidths=1.2, zorder=5,
+                   label=f"raw nearest pixel ({u:.0f}, {v:.0f}), range {np.linalg.norm(s.raw_nearest_m):.3f} m")
+    if s.target_px is not None and s.target_m is not None:
+        u, v = s.target_px
+        ax.scatter([u], [v], s=260, marker="o", facecolors="none", edgecolors="lime", linewidths=2.2, zorder=6,
+                   label=f"chosen target ({u:.0f}, {v:.0f}), range {np.linalg.norm(s.target_m):.3f} m, "
+                         f"confidence {s.confidence:.2f}")
+        ax.scatter([u], [v], s=30, marker="+", c="lime", zorder=6)
+        if cfg.nearest.method == "robust" and s.target_m[2] > 0:
+            from matplotlib.patches import Circle
+
+            r_px = cfg.nearest.support_radius_m * fx_px / float(s.target_m[2])
+            ring = Circle((u, v), r_px, fill=False, ls="--", lw=1.2, ec="lime", zorder=6,
+                          label=f"support radius {cfg.nearest.support_radius_m * 1000:.0f} mm")
+            ax.add_patch(ring)
+    else:
+        ax.plot([], [], " ", label=f"no target: {s.reason}")
+    if s.true_tip_px is not None:
+        u, v = s.true_tip_px
+        ax.scatter([u], [v], s=70, marker="P", c="white", edgecolors="black", linewidths=0.8, zorder=7,
+                   label="true fingertip (synthetic ground truth)")
+    ax.set_title(title, fontsize=10)
+    ax.set_xlabel("u (px)")
+    ax.set_ylabel("v (px)")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, ncol=1, frameon=False)
+    fig.tight_layout()
+    try:
+        fig.savefig(path)
+    except (OSError, ValueError) as exc:
+        raise RecordingError(f"cannot write {path}: {exc}", "choose a writable -o path ending in .png") from None
+    finally:
+        plt.close(fig)

@@ -2,7 +2,9 @@
 
 Effects, in the order applied (all strengths multiplied by ``scale``; ``scale`` 0 leaves the image untouched):
 
-1. **Axial Gaussian noise**, σ(z) = ``sigma_at_1m_m`` · z² (1.5 mm at 1 m, ~12 mm at 2.8 m).
+1. **Axial Gaussian noise**, σ(z) = ``sigma_base_m`` + ``sigma_per_m`` · z (1.5 mm at 1 m, 2.4 mm at 2.8 m): the
+   Kinect v2's time-of-flight axial noise grows only slowly with range (measured at 1–3 mm over 0.7–3 m near the
+   image centre by Fankhauser et al., 2015), unlike the structured-light Kinect v1's z².
 2. **Flying pixels** at depth discontinuities: a pixel whose 4-neighbourhood spans more than ``edge_jump_m`` becomes,
    with probability ``flying_prob``, a value drawn uniformly between the nearest and the farthest depth around it
    (the time-of-flight mixing of foreground and background).
@@ -29,7 +31,12 @@ from follow.frames import Float32Array
 class KinectNoise:
     """Strengths of the noise effects at ``scale`` 1 (see the module docstring)."""
 
-    sigma_at_1m_m: float = 0.0015
+    def sigma_m(self, z_m: ArrayLike) -> NDArray[np.float64]:
+        """Axial noise σ (m) at depth ``z_m`` (m)."""
+        return np.asarray(self.sigma_base_m + self.sigma_per_m * np.asarray(z_m, dtype=np.float64))
+
+    sigma_base_m: float = 0.0010
+    sigma_per_m: float = 0.0005
     edge_jump_m: float = 0.05
     flying_prob: float = 0.35
     edge_dropout_prob: float = 0.12
@@ -128,7 +135,7 @@ def apply_kinect_noise(depth_m: Float32Array, sx: Float32Array, sy: Float32Array
         edge, lo, hi = _edges(z, m.edge_jump_m)
         edge &= z > 0
         noise = _standard_normal(rng, z.shape)
-        z += (np.float32(m.sigma_at_1m_m * scale) * z * z) * noise
+        z += (np.float32(m.sigma_base_m * scale) + np.float32(m.sigma_per_m * scale) * z) * noise
 
         edge_idx = np.flatnonzero(edge)
         pick = rng.random(edge_idx.size)

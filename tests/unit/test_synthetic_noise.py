@@ -63,7 +63,7 @@ def test_speckles_are_isolated_or_small_clusters() -> None:
     assert n >= 1 and sizes.max() <= 4
 
 
-def test_gaussian_sigma_grows_with_depth_squared() -> None:
+def test_gaussian_sigma_follows_the_kinect_v2_model() -> None:
     clean, _ = _clean_m()
     noisy = render_frame(NOISY, 0.0).depth_m()
     calm = ~_edge_mask(clean, grow=2) & np.isfinite(noisy)
@@ -72,7 +72,7 @@ def test_gaussian_sigma_grows_with_depth_squared() -> None:
         assert sel.sum() > 2000
         resid_m = (noisy - clean)[sel]
         z_m = float(clean[sel].mean())
-        expected_m = np.hypot(0.0015 * z_m**2, 0.001 / np.sqrt(12.0))  # plus millimetre quantisation
+        expected_m = np.hypot(float(KinectNoise().sigma_m(z_m)), 0.001 / np.sqrt(12.0))  # plus mm quantisation
         # Outliers (speckles, stray flying pixels) removed at 5 σ; a Gaussian loses ~0.01 % of its spread there.
         robust_sigma_m = float(resid_m[np.abs(resid_m) < 5 * expected_m].std())
         assert robust_sigma_m == pytest.approx(expected_m, rel=0.05)
@@ -82,7 +82,7 @@ def test_flying_pixels_lie_between_foreground_and_background_at_edges() -> None:
     clean, _ = _clean_m()
     noisy = render_frame(NOISY, 0.0).depth_m()
     edges = _edge_mask(clean)
-    sigma = 0.0015 * clean**2
+    sigma = KinectNoise().sigma_m(clean)
     off = np.isfinite(noisy) & (np.abs(noisy - clean) > 6 * sigma + 0.002)
     speckles = noisy < render_frame(NOISY, 0.0).true_tip_m[2] - 0.02  # type: ignore[index]
     flying = off & ~speckles

@@ -245,6 +245,8 @@ class RunConfig:
     rate: float = _f(0.0, 0.0, 100.0)
     max_frames: int | None = _f(None, 1, 10**9)
     log_every_cycle: bool = True
+    # live loop (`follow follow`): no target for this long ends the session with a controlled stop (None: never)
+    target_loss_stop_s: float | None = _f(2.0, gt=0.0, hi=3600.0, unit="s")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,775 @@
+"""`follow follow`: the live loop — camera → perception → mapping in this process, planner → envelope → robot in
+the real-time control loop (:class:`follow.control_loop.ControlLoop`, its own process by default).
+
+Three activities run concurrently so that perception never delays control:
+
+* a capture thread reads ``camera.frames()`` (recorded and synthetic streams are paced at their own stamps, as a
+  device would deliver them) into a one-frame "latest" slot — a frame the engine had no time for is overwritten and
+  counted in ``dropped_frames``;
+* the main thread runs :meth:`follow.engine.EngineCore.on_frame` (the same perception and mapping code as
+  ``follow replay``) on each new frame and publishes the goal into the control loop's goal slot; it also drains the
+  loop's log ring into the run MCAP (:class:`follow.runlog.RunLog`, the topics of a replay) and builds the status
+  snapshot the CLI renders;
+* the control loop runs at the robot's rate (500 Hz e-Series, 125 Hz CB3, as the controller reports; the profile's
+  period on the simulator, paced in wall time) with the profile's planner and envelope built inside it.
+
+Clocks: the control loop stamps its rows with host ``time.monotonic()``; the run is stamped in the camera's clock (the
+recording's clock, as a replay), through the offset ``stamp − host time`` of the first frame.
+
+Every ending — Ctrl-C, the duration, the end of the stream, target loss, a robot fault or safety stop in the loop, an
+exception here — requests the stop in ``finally``: the loop sends servoStop/stopJ (``robot.stop()``) within one control
+period and disconnects, and the run MCAP is finished so it is readable. A fault of the loop is then raised as its
+FollowError class; Ctrl-C returns the summary with ``interrupted`` set (the CLI exits 130).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import signal
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import numpy as np
+
+from follow.control_loop import COL, ControlLoop, LoopLog, LoopResult, LoopSpec
+from follow.engine import EngineCore, SessionSummary, stage_statistics
+from follow.errors import ConfigError, DeviceError, FollowError
+from follow.frames import DepthFrame, FloatArray
+from follow.profile import CameraConfig, Profile, RobotConfig
+from follow.robots.base import Robot, RobotState
+
+log = logging.getLogger(__name__)
+
+PERIOD_KEY = "control_period_s"  # RobotState.extra key: the period the robot really runs at (s)
+SKIP_START_CYCLES = 5  # the first cycles include arming the watchdog (one command round trip): not in the period stats
+LATE_FACTOR = 1.5  # a period longer than this × nominal counts as late
+
+
+# ============================================================================ loop-process side (picklable factories)
+def sleep_until(deadline_s: float) -> None:
+    """Sleep until ``time.perf_counter()`` reaches ``deadline_s``: a coarse sleep, then a short spin (< 0.2 ms)."""
+    remaining = deadline_s - time.perf_counter()
+    if remaining > 2e-4:
+        time.sleep(remaining - 2e-4)
+    while time.perf_counter() < deadline_s:
+        pass
+
+
+class PacedSimRobot:
+    """The simulated UR (:class:`follow.robots.sim.SimRobot`) paced in wall time: ``wait_cycle`` sleeps to the next
+    period boundary (absolute deadlines; an overrun counts the periods lost in ``missed_cycles``) before the plant
+    advances one period, so the simulator runs in real time at ``robot.control_period_s``."""
+
+    def __init__(self, config: RobotConfig) -> None:
+        from follow.robots.sim import SimRobot
+
+        self.sim = SimRobot(config)
+        self._period_s = float(config.control_period_s)
+        self._deadline_s: float | None = None
+        self.missed_cycles = 0
+        self._state = self._mark(self.sim.state())
+
+    def _mark(self, state: RobotState) -> RobotState:
+        state.extra[PERIOD_KEY] = self._period_s
+        return state
+
+    @property
+    def control_period_s(self) -> float:
+        """The simulated control period, s."""
+        return self._period_s
+
+    def state(self) -> RobotState:
+        """The state after the last cycle."""
+        return self._state
+
+    def command(self, q_rad: FloatArray) -> FloatArray:
+        """One joint setpoint (rad) for the next period; returns what was sent."""
+        return self.sim.command(q_rad)
+
+    def wait_cycle(self) -> RobotState:
+        """Sleep to the next period boundary, then advance the plant one period."""
+        now = time.perf_counter()
+        if self._deadline_s is None:
+            self._deadline_s = now
+        self._deadline_s += self._period_s
+        if now > self._deadline_s:
+            lost = int((now - self._deadline_s) / self._period_s) + 1
+            self.missed_cycles += lost
+            self._deadline_s += lost * self._period_s
+        sleep_until(self._deadline_s)
+        self._state = self._mark(self.sim.wait_cycle())
+        return self._state
+
+    def stop(self) -> None:
+        """Decelerate to rest (simulated stopJ)."""
+        self.sim.stop()
+
+    def close(self) -> None:
+        """Release the simulator (idempotent)."""
+        self.sim.close()
+
+
+def open_live_robot(config: RobotConfig) -> Robot:
+    """The loop's robot factory: the wall-clock paced simulator for ``sim``, the backend for anything else; the
+    first state carries the real control period in ``extra["control_period_s"]`` for the planner and envelope."""
+    if config.type == "sim":
+        return PacedSimRobot(config)
+    from follow.robots import open_robot
+
+    robot = open_robot(config)
+    robot.state().extra[PERIOD_KEY] = robot.control_period_s
+    return robot
+
+
+def robot_at_rate(config: RobotConfig, state: RobotState) -> RobotConfig:
+    """``config`` with ``control_period_s`` set to the period the opened robot really runs at."""
+    period_s = state.extra.get(PERIOD_KEY)
+    if period_s is None or period_s == config.control_period_s:
+        return config
+    return dataclasses.replace(config, control_period_s=float(period_s))
+
+
+class FreshGoalPlanner:
+    """Forwards only changed goals to the planner.
+
+    The engine republishes the current goal with every frame that has a target, so the loop knows the target is fresh
+    (the envelope's stale-target halt) even when the mapping's deadband kept the goal still; the planner itself sees a
+    goal only when it changed, exactly as in ``follow replay``.
+    """
+
+    def __init__(self, planner: Any) -> None:
+        self.planner = planner
+        self._last: FloatArray | None = None
+
+    def set_goal(self, T_base_tool_goal: FloatArray | None, t_s: float) -> None:
+        """Forward a goal that differs from the previous one."""
+        if T_base_tool_goal is not None and self._last is not None and np.array_equal(T_base_tool_goal, self._last):
+            return
+        if T_base_tool_goal is not None:
+            self._last = np.array(T_base_tool_goal, dtype=np.float64)
+        self.planner.set_goal(T_base_tool_goal, t_s)
+
+    def update(self, q_actual_rad: FloatArray, t_s: float) -> FloatArray:
+        """The planner's setpoint for this cycle (6,), rad."""
+        q: FloatArray = self.planner.update(q_actual_rad, t_s)
+        return q
+
+
+def _warm_loop_kernels(profile: Profile, robot: RobotConfig, q0_rad: FloatArray) -> None:
+    """Run a throwaway planner and envelope for a few cycles so no JIT compile lands in the first real cycles."""
+    from follow.kinematics import model_by_name, warm_up
+    from follow.planning import make_planner
+    from follow.safety import SafetyEnvelope
+
+    warm_up()
+    model = model_by_name(robot.model)
+    planner = make_planner(profile.planner, model, robot, profile.safety)
+    envelope = SafetyEnvelope(profile.safety, robot, model)
+    planner.reset(q0_rad, 0.0)
+    envelope.reset(q0_rad, 0.0)
+    T = model.fk(q0_rad)
+    T[2, 3] += 0.005
+    planner.set_goal(T, 0.0)
+    for k in range(1, 4):
+        t_s = k * robot.control_period_s
+        envelope.filter(planner.update(q0_rad, t_s), t_s, 0.0)
+
+
+def live_planner(profile: Profile, state: RobotState) -> FreshGoalPlanner:
+    """The loop's planner factory: the profile's planner at the robot's real rate, started at ``state``."""
+    from follow.kinematics import model_by_name
+    from follow.planning import make_planner
+
+    robot = robot_at_rate(profile.robot, state)
+    q0 = np.asarray(state.q_rad, dtype=np.float64)
+    _warm_loop_kernels(profile, robot, q0)
+    planner = make_planner(profile.planner, model_by_name(robot.model), robot, profile.safety)
+    planner.reset(q0, time.monotonic())
+    return FreshGoalPlanner(planner)
+
+
+def live_envelope(profile: Profile, state: RobotState) -> Any:
+    """The loop's envelope factory: the profile's safety envelope at the robot's real rate, reset at ``state``
+    (a :class:`follow.errors.SafetyError` when the arm starts outside the envelope)."""
+    from follow.kinematics import model_by_name
+    from follow.safety import SafetyEnvelope
+
+    robot = robot_at_rate(profile.robot, state)
+    envelope = SafetyEnvelope(profile.safety, robot, model_by_name(robot.model))
+    envelope.reset(np.asarray(state.q_rad, dtype=np.float64), time.monotonic())
+    return envelope
+
+
+def loop_spec(profile: Profile) -> LoopSpec:
+    """The control loop of a live session (picklable: partials of this module's functions)."""
+    import functools
+
+    return LoopSpec(robot_factory=functools.partial(open_live_robot, profile.robot),
+                    planner_factory=functools.partial(live_planner, profile),
+                    envelope_factory=functools.partial(live_envelope, profile))
+
+
+# ============================================================================ engine side
+class LatestFrame:
+    """A one-frame slot between the capture thread and the engine: the newest frame wins; overwritten frames are
+    counted. The capture thread ends it (``finish``), with the exception that ended the stream if any."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._item: tuple[DepthFrame, float] | None = None
+        self.overwritten = 0
+        self.captured = 0
+        self.ended = False
+        self.error: BaseException | None = None
+
+    def put(self, frame: DepthFrame, t_host_s: float) -> None:
+        """Offer a frame captured at host monotonic ``t_host_s``."""
+        with self._cond:
+            if self._item is not None:
+                self.overwritten += 1
+            self._item = (frame, t_host_s)
+            self.captured += 1
+            self._cond.notify()
+
+    def finish(self, error: BaseException | None = None) -> None:
+        """The stream ended (``error``: why, when it failed)."""
+        with self._cond:
+            self.ended, self.error = True, error
+            self._cond.notify()
+
+    def take(self, timeout_s: float) -> tuple[DepthFrame, float] | None:
+        """The newest frame and its capture time, or None after ``timeout_s`` (or when the stream ended)."""
+        with self._cond:
+            if self._item is None and not self.ended:
+                self._cond.wait(timeout_s)
+            item, self._item = self._item, None
+            return item
+
+
+def _capture(frames: Iterator[DepthFrame], slot: LatestFrame, stop: threading.Event, pacer: Any) -> None:
+    """The capture thread: frames into the slot, paced at their stamps by ``pacer`` (recorded and synthetic
+    streams; None for devices, which deliver at their own rate)."""
+    error: BaseException | None = None
+    try:
+        for frame in frames:
+            if stop.is_set():
+                break
+            if pacer is not None and not pacer.admit(frame.stamp_s):
+                continue
+            slot.put(frame, time.monotonic())
+    except BaseException as exc:  # handed to the engine, which stops the robot and raises it
+        error = exc
+    finally:
+        slot.finish(error)
+
+
+def quat_to_matrix(x: float, y: float, z: float, w: float) -> FloatArray:
+    """3×3 rotation of a unit quaternion (x, y, z, w)."""
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def row_pose(row: FloatArray) -> FloatArray:
+    """The TCP pose (4, 4) of one control-loop log row."""
+    T = np.eye(4)
+    T[:3, 3] = row[COL["tcp_x_m"]:COL["tcp_x_m"] + 3]
+    T[:3, :3] = quat_to_matrix(*(float(v) for v in row[COL["tcp_qx"]:COL["tcp_qx"] + 4]))
+    return T
+
+
+@dataclass
+class LiveStatus:
+    """What the live panel shows (a snapshot; times in s, positions in m, latencies in ms)."""
+
+    elapsed_s: float = 0.0
+    robot: str = ""
+    camera: str = ""
+    camera_fps_hz: float = 0.0
+    frames: int = 0
+    targets: int = 0
+    dropped_frames: int = 0
+    stage_ms: dict[str, float] = field(default_factory=dict)
+    target_m: FloatArray | None = None
+    goal_m: FloatArray | None = None
+    tcp_m: FloatArray | None = None
+    control_hz: float = 0.0
+    cycles: int = 0
+    period_median_ms: float = 0.0
+    period_p99_ms: float = 0.0
+    late_cycles: int = 0
+    safety_mode: int = 1
+    runtime_state: int = 2
+    halted: bool = False
+    safety_last: str = ""
+    target_age_s: float | None = None
+
+
+@dataclass
+class LiveSummary(SessionSummary):
+    """What a live session did: the replay summary plus the control loop's timing and how it stopped."""
+
+    robot: str = ""
+    control_hz: float = 0.0
+    missed_cycles: int = 0
+    late_cycles: int = 0
+    period_median_ms: float = 0.0
+    period_p99_ms: float = 0.0
+    period_max_ms: float = 0.0
+    jitter_p99_ms: float = 0.0
+    stop_latency_ms: float | None = None
+    interrupted: bool = False
+    error: str = ""
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain data for ``--json`` and the run's metadata."""
+        out = super().to_dict()
+        out.update({"robot": self.robot, "control_hz": self.control_hz, "missed_cycles": self.missed_cycles,
+                    "late_cycles": self.late_cycles, "period_ms": {"median": self.period_median_ms,
+                                                                   "p99": self.period_p99_ms, "max": self.period_max_ms},
+                    "jitter_p99_ms": self.jitter_p99_ms, "stop_latency_ms": self.stop_latency_ms,
+                    "interrupted": self.interrupted, "error": self.error})
+        return out
+
+
+class _Interrupt:
+    """SIGINT → a flag for the engine (the first Ctrl-C requests the controlled stop; more are ignored until the
+    robot is stopped). Installed only in the main thread; restores the previous handler on exit."""
+
+    def __init__(self) -> None:
+        self.hit = False
+        self._previous: Any = None
+        self._installed = False
+
+    def _handler(self, signum: int, frame: FrameType | None) -> None:
+        self.hit = True
+
+    def __enter__(self) -> _Interrupt:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+            self._installed = True
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._installed:
+            signal.signal(signal.SIGINT, self._previous)
+
+
+def warm_serialization() -> None:
+    """Build the ROS 2 message types and serializers of the run's topics once (the first message of each type
+    costs ≈ 0.1 s), so the first frame of a session is not late."""
+    from follow import rosmsg
+
+    T = np.eye(4)
+    for typename, msg in ((rosmsg.POSE_STAMPED, rosmsg.pose_msg(0.0, T, "base")),
+                          (rosmsg.POINT_STAMPED, rosmsg.point_msg(0.0, np.zeros(3), "camera")),
+                          (rosmsg.JOINT_STATE, rosmsg.joint_state_msg(0.0, np.zeros(6), np.zeros(6))),
+                          (rosmsg.DIAGNOSTIC_STATUS, rosmsg.diagnostic_msg("timing", "", {"a": "1"}))):
+        rosmsg.msgdef(typename)
+        rosmsg.serialize(msg, typename)
+
+
+def camera_description(camera: CameraConfig) -> str:
+    """``synthetic:thesis-xyz``, ``mcap:PATH``, ``kinect2``, …"""
+    if camera.type == "synthetic":
+        return f"synthetic:{camera.scenario}"
+    if camera.type == "mcap":
+        return f"mcap:{camera.path}"
+    return camera.type + (f":{camera.serial}" if camera.serial else "")
+
+
+def robot_description(robot: RobotConfig) -> str:
+    """``sim`` or ``rtde://HOST``."""
+    if robot.type == "sim":
+        return "sim"
+    host = robot.host or ""
+    return host if host.startswith("rtde://") else f"rtde://{host}"
+
+
+class _Session:
+    """One live session's state (see :func:`run_live`)."""
+
+    def __init__(self, profile: Profile, output: Path | None, *, force: bool, duration_s: float | None,
+                 tail_s: float, status: Callable[[LiveStatus], None] | None, status_interval_s: float,
+                 loop_mode: str) -> None:
+        self.profile = profile
+        self.output = output
+        self.force = force
+        self.duration_s = duration_s
+        self.tail_s = tail_s
+        self.status_cb = status
+        self.status_interval_s = status_interval_s
+        self.loop_mode = loop_mode
+        self.summary = LiveSummary(output=output or Path(""), robot=robot_description(profile.robot))
+        self.samples: dict[str, list[float]] = {}
+        self.periods: list[FloatArray] = []
+        self.safety_counts: Counter[str] = Counter()
+        self.active_events: set[str] = set()
+        self.status = LiveStatus(robot=self.summary.robot, camera=camera_description(profile.camera))
+        self.frame_times: deque[float] = deque(maxlen=64)
+        self.run: Any = None
+        self.offset_s: float | None = None  # camera clock − host monotonic
+        self.prev_row: FloatArray | None = None
+        self.rows_seen = 0
+        self.first_row_t_s: float | None = None
+        self.last_target_host_s = 0.0
+        self.pacer: Any = None
+        self.camera_dropped = 0
+        self.pre_row: FloatArray | None = None
+
+    # ------------------------------------------------------------------ logging
+    def _stamp(self, t_host_s: float) -> float:
+        return t_host_s + (self.offset_s or 0.0)
+
+    def log_rows(self, loop_log: LoopLog) -> None:
+        rows = loop_log.rows
+        if loop_log.dropped:
+            log.warning("the run lost %d control-loop rows (the ring overflowed)", loop_log.dropped)
+        if rows.shape[0] == 0:
+            return
+        first = self.rows_seen
+        if first == 0:
+            self.first_row_t_s = float(rows[0, COL["t_s"]])
+        self.rows_seen += rows.shape[0]
+        skip = max(0, SKIP_START_CYCLES - first)
+        if skip < rows.shape[0]:
+            self.periods.append(rows[skip:, COL["period_s"]].copy())
+        st = self.status
+        last = rows[-1]
+        st.tcp_m = last[COL["tcp_x_m"]:COL["tcp_x_m"] + 3].copy()
+        st.safety_mode, st.runtime_state = int(last[COL["safety_mode"]]), int(last[COL["runtime_state"]])
+        st.halted = bool(last[COL["halted"]])
+        st.cycles = self.rows_seen
+        if self.run is None:
+            return
+        if self.offset_s is None:  # before the first frame: no clock yet; the last row becomes the start state
+            self.pre_row = last.copy()
+            return
+        picked = rows if self.profile.run.log_every_cycle else rows[-1:]
+        q0 = COL["q_actual_rad_0"]
+        qc = COL["q_command_rad_0"]
+        for row in picked:
+            q = row[q0:q0 + 6]
+            qd = np.zeros(6)
+            prev = self.prev_row
+            if prev is not None:
+                dt = row[COL["robot_t_s"]] - prev[COL["robot_t_s"]]
+                if dt > 0:
+                    qd = (q - prev[q0:q0 + 6]) / dt
+            self.run.cycle(self._stamp(float(row[COL["t_s"]])), row_pose(row), q, qd, row[qc:qc + 6])
+            self.prev_row = row
+
+    def log_events(self, loop: ControlLoop) -> None:
+        for event in loop.events():
+            kinds = set(event.kinds)
+            for kind, detail in zip(event.kinds, event.details or [""] * len(event.kinds), strict=False):
+                if kind in self.active_events:
+                    continue
+                self.safety_counts[kind] += 1
+                if self.run is not None:
+                    self.run.safety(self._stamp(event.t_s), kind, detail, level=2 if "halt" in kind else 1)
+            self.active_events = kinds
+            self.status.safety_last = ", ".join(event.kinds)
+
+    def log_frame(self, frame: DepthFrame, result: Any, stage_ms: dict[str, float]) -> None:
+        for k, v in stage_ms.items():
+            self.samples.setdefault(k, []).append(v)
+        det = result.detection
+        if self.run is None:
+            return
+        if det.point_m is not None:
+            self.run.target(frame.stamp_s, det.point_m)
+        if det.raw_nearest_m is not None:
+            self.run.raw_nearest(frame.stamp_s, det.raw_nearest_m)
+        if result.goal.published and result.goal.T_base_goal is not None:
+            self.run.goal(frame.stamp_s, result.goal.T_base_goal)
+        self.run.timing(frame.stamp_s, stage_ms, det.stage_points)
+
+    # ------------------------------------------------------------------ status
+    def push_status(self, loop: ControlLoop, slot: LatestFrame, t0: float, period_s: float) -> None:
+        st = self.status
+        now = time.monotonic()
+        st.elapsed_s = now - t0
+        st.frames, st.targets = self.summary.frames, self.summary.targets
+        st.dropped_frames = slot.overwritten + (self.pacer.dropped if self.pacer is not None else 0)
+        if len(self.frame_times) >= 2:
+            span = self.frame_times[-1] - self.frame_times[0]
+            st.camera_fps_hz = (len(self.frame_times) - 1) / span if span > 0 else 0.0
+        st.control_hz = 1.0 / period_s
+        if self.periods:
+            recent = np.concatenate(self.periods[-8:])[-2000:]
+            if recent.size:
+                st.period_median_ms = float(np.median(recent) * 1e3)
+                st.period_p99_ms = float(np.percentile(recent, 99) * 1e3)
+            st.late_cycles = int(sum(int(np.sum(p > LATE_FACTOR * period_s)) for p in self.periods))
+        st.target_age_s = now - self.last_target_host_s if self.last_target_host_s else None
+        if self.status_cb is not None:
+            self.status_cb(st)
+
+    # ------------------------------------------------------------------ the session
+    def run_session(self) -> LiveSummary:
+        from follow.cameras import open_camera
+        from follow.recording import check_writable
+
+        profile = self.profile
+        if self.output is not None:
+            check_writable(self.output, self.force)
+        camera = open_camera(profile.camera)
+        stop_capture = threading.Event()
+        slot = LatestFrame()
+        capture: threading.Thread | None = None
+        loop: ControlLoop | None = None
+        result: LoopResult | None = None
+        wall0 = time.perf_counter()
+        stop_request_t: float | None = None
+        error: BaseException | None = None
+        with _Interrupt() as interrupt:
+            try:
+                frames = iter(camera.frames())
+                first = next(frames, None)
+                if first is None:
+                    raise DeviceError(f"the {profile.camera.type} camera produced no frames",
+                                      "check the camera (or the recording / scenario)")
+                # compile perception and kinematics before the robot is driven (no JIT time in a latency figure)
+                q_start = np.deg2rad(np.asarray(profile.robot.q_start_deg, dtype=np.float64))
+                EngineCore(profile, camera.info, q_start, first.stamp_s).warm_up(first)
+                if self.output is not None:
+                    from follow.runlog import RunLog
+
+                    warm_serialization()
+                    self.run = RunLog(self.output, profile.to_yaml(), force=self.force,
+                                      camera_frame=camera.info.frame_id,
+                                      source=f"live {camera_description(profile.camera)} → {self.summary.robot}")
+                loop = ControlLoop(loop_spec(profile), mode="process" if self.loop_mode == "process" else "thread")
+                info = loop.start()
+                period_s = float(info["control_period_s"])
+                q0 = np.asarray(info["q_rad"], dtype=np.float64)
+                self.summary.control_hz = 1.0 / period_s
+                live_profile = profile.replace(robot=dataclasses.replace(profile.robot, control_period_s=period_s))
+                core = EngineCore(live_profile, camera.info, q0, first.stamp_s)
+                self.log_rows(loop.drain())
+                if profile.camera.type in ("synthetic", "mcap"):
+                    from follow.record import RealtimePacer
+
+                    self.pacer = RealtimePacer(1.0 / profile.camera.fps_hz)
+                capture = threading.Thread(target=_capture, args=(frames, slot, stop_capture, self.pacer),
+                                           name="follow-capture", daemon=True)
+                capture.start()
+                t0 = time.monotonic()
+                self.last_target_host_s = 0.0
+                target_clock_s = t0
+                deadline = t0 + self.duration_s if self.duration_s is not None else None
+                loss_s = profile.run.target_loss_stop_s
+                next_status = t0
+                stream_end: float | None = None
+                while True:
+                    now = time.monotonic()
+                    if interrupt.hit:
+                        self.summary.stopped_by, self.summary.interrupted = "interrupted (Ctrl-C)", True
+                        break
+                    if deadline is not None and now >= deadline:
+                        self.summary.stopped_by = f"duration {self.duration_s:g} s reached"
+                        break
+                    result = loop.poll()
+                    if result is not None:
+                        break
+                    if stream_end is not None and now >= stream_end:
+                        break
+                    if loss_s is not None and stream_end is None and now - target_clock_s > loss_s:
+                        self.summary.stopped_by = f"target lost for {loss_s:g} s"
+                        break
+                    got = slot.take(0.01) if stream_end is None else None
+                    if got is None and slot.ended and stream_end is None:
+                        if slot.error is not None:
+                            raise slot.error
+                        self.summary.stopped_by = "end of stream"
+                        stream_end = now + self.tail_s
+                    if got is None and stream_end is not None:
+                        time.sleep(0.01)
+                    if got is not None:
+                        self._on_frame(core, loop, *got)
+                        if self.last_target_host_s:
+                            target_clock_s = max(target_clock_s, self.last_target_host_s)
+                    self.log_rows(loop.drain())
+                    self.log_events(loop)
+                    if now >= next_status:
+                        self.push_status(loop, slot, t0, period_s)
+                        next_status = now + self.status_interval_s
+            except BaseException as exc:
+                error = exc
+                if isinstance(exc, KeyboardInterrupt):
+                    self.summary.stopped_by, self.summary.interrupted = "interrupted (Ctrl-C)", True
+                elif isinstance(exc, FollowError):
+                    self.summary.stopped_by = f"error: {exc.one_line()}"
+                else:
+                    self.summary.stopped_by = f"internal error: {type(exc).__name__}: {exc}"
+                raise
+            finally:
+                stop_request_t = time.monotonic()
+                if loop is not None:
+                    result = _stop_loop(loop)
+                stop_capture.set()
+                camera.close()
+                if loop is not None:
+                    self.log_rows(loop.drain())
+                    self.log_events(loop)
+                if capture is not None:
+                    capture.join(2.0)
+                with contextlib.suppress(Exception):
+                    self.camera_dropped = int(camera.dropped_frames)
+                self._finish(result, slot, stop_request_t, wall0, error)
+        assert result is not None
+        if result.error is not None:
+            raise result.error
+        return self.summary
+
+    def _on_frame(self, core: EngineCore, loop: ControlLoop, frame: DepthFrame, t_capture_s: float) -> None:
+        if self.offset_s is None:
+            self.offset_s = frame.stamp_s - t_capture_s
+            if self.run is not None:  # the start state, at the first frame's stamp (as a replay writes it)
+                row = self.pre_row
+                q = np.asarray(loop.info["q_rad"], dtype=np.float64) if row is None else row[COL["q_actual_rad_0"]:][:6]
+                T = core.T_start if row is None else row_pose(row)
+                self.run.cycle(frame.stamp_s, T, q, np.zeros(6), q)
+                self.prev_row = row
+        result = core.on_frame(frame)
+        goal = result.goal
+        has_target = result.detection.point_m is not None
+        if has_target and goal.T_base_goal is not None:
+            loop.set_goal(goal.T_base_goal, t_capture_s)
+        t_out = time.monotonic()
+        self.frame_times.append(t_capture_s)
+        stage_ms = {k: v for k, v in result.stage_ms.items() if k != "plan"}
+        stage_ms["latency"] = (t_out - t_capture_s) * 1e3  # capture → goal in the control loop's slot
+        self.summary.frames += 1
+        st = self.status
+        if has_target:
+            self.summary.targets += 1
+            self.last_target_host_s = t_capture_s
+            st.target_m = np.asarray(result.detection.point_m)
+        if goal.T_base_goal is not None:
+            st.goal_m = np.asarray(goal.T_base_goal[:3, 3])
+        st.stage_ms = stage_ms
+        self.log_frame(frame, result, stage_ms)
+
+    def _finish(self, result: LoopResult | None, slot: LatestFrame, stop_request_t: float, wall0: float,
+                error: BaseException | None) -> None:
+        s = self.summary
+        s.wall_s = time.perf_counter() - wall0
+        s.dropped_frames = (slot.overwritten + (self.pacer.dropped if self.pacer is not None else 0)
+                            + self.camera_dropped)
+        s.stage_stats = stage_statistics(self.samples)
+        s.safety_events = dict(self.safety_counts)
+        if result is not None:
+            s.cycles, s.missed_cycles = result.cycles, result.missed_cycles
+            if result.error is not None:
+                s.error = result.error.one_line()
+                s.stopped_by = f"robot: {result.error.one_line()}"
+            elif result.reason == "halted":
+                s.stopped_by = "the safety envelope halted the arm"
+            if result.stop_sent_t_s is not None:
+                since = result.fault_t_s if result.fault_t_s is not None else stop_request_t
+                s.stop_latency_ms = max(0.0, (result.stop_sent_t_s - since) * 1e3)
+        if error is not None and not s.error:
+            s.error = error.one_line() if isinstance(error, FollowError) else f"{type(error).__name__}: {error}"
+        if self.periods and s.control_hz > 0:
+            periods = np.concatenate(self.periods)
+            if periods.size:
+                nominal = 1.0 / s.control_hz
+                s.period_median_ms = float(np.median(periods) * 1e3)
+                s.period_p99_ms = float(np.percentile(periods, 99) * 1e3)
+                s.period_max_ms = float(periods.max() * 1e3)
+                s.jitter_p99_ms = float(np.percentile(np.abs(periods - nominal), 99) * 1e3)
+                s.late_cycles = int(np.sum(periods > LATE_FACTOR * nominal))
+        if self.first_row_t_s is not None and self.prev_row is not None:
+            s.duration_s = float(self.prev_row[COL["t_s"]]) - self.first_row_t_s
+        if self.run is not None:
+            with contextlib.suppress(FollowError):
+                self.run.close({k: str(v) for k, v in s.to_dict().items()})
+
+
+def _stop_loop(loop: ControlLoop) -> LoopResult:
+    """``loop.stop()`` that never raises (it runs in ``finally``): a failure becomes the result's error."""
+    try:
+        return loop.stop()
+    except Exception as exc:  # a loop that never started cannot be joined
+        log.debug("stopping the control loop failed", exc_info=True)
+        return LoopResult("error", DeviceError(f"the control loop could not be stopped cleanly ({exc})",
+                                               "check the robot: it may still hold its last target"))
+
+
+def run_live(profile: Profile, output: str | Path | None = None, *, force: bool = False,
+             duration_s: float | None = None, tail_s: float = 0.0,
+             status: Callable[[LiveStatus], None] | None = None, status_interval_s: float = 0.25,
+             loop_mode: str = "process") -> LiveSummary:
+    """Follow the profile's camera with the profile's robot in real time; write the run to ``output`` (optional).
+
+    Args:
+        profile: the resolved profile (``camera.type`` and ``robot.type`` / ``robot.host`` select the devices).
+        output: the run MCAP (the topics of ``follow replay``, stamped in the camera's clock); None: no run file.
+        force: overwrite ``output``.
+        duration_s: end the session after this long (s); None: until the stream ends, Ctrl-C, target loss or a fault.
+        tail_s: after the stream ends, keep the loop running this long (s) before the stop (the arm settles).
+        status: called with a :class:`LiveStatus` every ``status_interval_s`` (s) from the engine thread.
+        loop_mode: ``process`` (default: the loop has its own interpreter) or ``thread``.
+
+    Returns:
+        The :class:`LiveSummary`; ``interrupted`` is set when Ctrl-C ended it.
+
+    Raises:
+        FollowError: a robot fault or safety stop (its own class: SafetyError, DeviceError), a camera failure, an
+            unwritable output — always after the robot was stopped and the run file finished.
+    """
+    if profile.robot.type not in ("sim", "rtde"):
+        raise ConfigError(f"robot.type {profile.robot.type!r} cannot run live", "use sim or rtde")
+    if duration_s is not None and not duration_s > 0:
+        raise ConfigError(f"--duration {duration_s!r} must be positive", "give the session length in seconds")
+    session = _Session(profile, Path(output) if output is not None else None, force=force, duration_s=duration_s,
+                       tail_s=tail_s, status=status, status_interval_s=status_interval_s, loop_mode=loop_mode)
+    return session.run_session()
+
+
+def parse_camera(text: str) -> list[str]:
+    """``--camera`` → profile overrides: ``synthetic``, ``kinect2``, ``realsense``, ``mcap:FILE``."""
+    kind, _, rest = text.partition(":")
+    if kind == "mcap":
+        if not rest:
+            raise ConfigError("--camera mcap: needs a file", "write --camera mcap:recording.mcap")
+        if not Path(rest).is_file():
+            raise ConfigError(f"--camera {text}: {rest} does not exist", "give an existing MCAP recording")
+        return ["camera.type=mcap", f"camera.path={rest}"]
+    if kind in ("synthetic", "kinect2", "realsense") and not rest:
+        return [f"camera.type={kind}"]
+    raise ConfigError(f"--camera {text!r} is not a camera", "use synthetic, kinect2, realsense or mcap:FILE")
+
+
+def parse_robot(text: str) -> list[str]:
+    """``--robot`` → profile overrides: ``sim`` or ``rtde://HOST``."""
+    if text == "sim":
+        return ["robot.type=sim"]
+    if text.startswith("rtde://"):
+        from follow.robots.rtde import parse_host
+
+        return ["robot.type=rtde", f"robot.host={parse_host(text)}"]
+    raise ConfigError(f"--robot {text!r} is not a robot", "use sim or rtde://HOST (e.g. rtde://192.168.1.10)")
+
+
+def replay_live(profile: Profile, recording: str | Path, output: str | Path, *, force: bool = False,
+                depth_topic: str | None = None, status: Callable[[LiveStatus], None] | None = None) -> LiveSummary:
+    """``follow replay --robot rtde://HOST``: play ``recording`` as a live camera (paced by its stamps) into the
+    live loop on the profile's robot; the arm settles 0.5 s after the last frame, then stops."""
+    if not Path(recording).is_file():
+        raise ConfigError(f"{recording} does not exist", "give an existing MCAP recording")
+    camera = dataclasses.replace(profile.camera, type="mcap", path=str(recording), depth_topic=depth_topic,
+                                 realtime=True)
+    return run_live(profile.replace(camera=camera), output, force=force, tail_s=0.5, status=status)

@@ -101,6 +101,10 @@ def load_trajectory(path: str | Path, topic: str | None = None) -> Trajectory:
         head = f.read(8)
     if head == b"\x89MCAP0\r\n":
         return _read_mcap(p, topic)
+    if not head:
+        raise RecordingError(f"{p} is empty", "give a CSV (t,x,y,z), TUM text or MCAP trajectory")
+    if p.suffix.lower() == ".mcap":
+        raise RecordingError(f"{p} is not an MCAP file (bad magic bytes)", "check the path; the file may be damaged")
     if p.suffix.lower() == ".csv":
         return _read_csv(p)
     first = ""

@@ -26,7 +26,7 @@ class RobotState:
     t_s: float
     q_rad: FloatArray
     qd_rad_s: FloatArray
-    T_base_tool: FloatArray  # noqa: N815 - frame names in attribute names are the convention
+    T_base_tool: FloatArray
     safety_mode: int = 1
     runtime_state: int = 2
     extra: dict[str, float] = field(default_factory=dict)

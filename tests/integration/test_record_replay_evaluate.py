@@ -120,3 +120,14 @@ def test_profiles_commands(tmp_path: Path) -> None:
     good = tmp_path / "good.yaml"
     good.write_text("extends: robust\nperception:\n  sor: {k: 30}\n")
     assert "valid profile" in run_cli("profiles", "check", str(good)).stdout
+
+
+def test_rate_one_plays_in_real_time(short_recording: Path, tmp_path: Path) -> None:
+    fast = run_cli_json("replay", str(short_recording), "-o", str(tmp_path / "fast.mcap"))
+    real = run_cli_json("replay", str(short_recording), "-o", str(tmp_path / "real.mcap"), "--rate", "1.0")
+    span = (90 - 1) / 30.0  # first to last frame of the 3 s recording
+    assert real["wall_s"] >= span
+    assert fast["duration_s"] == pytest.approx(real["duration_s"])
+    a = [m.pose.position.x for _, _, _, m in iter_messages(tmp_path / "fast.mcap", {"/follow/tcp_pose"})]
+    b = [m.pose.position.x for _, _, _, m in iter_messages(tmp_path / "real.mcap", {"/follow/tcp_pose"})]
+    assert a == b  # pacing changes nothing but the wall clock

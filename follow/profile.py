@@ -10,6 +10,7 @@ Every field may carry limits in its metadata: ``lo``/``hi`` (inclusive), ``gt`` 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import difflib
 import math
@@ -301,6 +302,15 @@ def _describe(tp: Any) -> str:
     return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(tp, str(tp))
 
 
+def _show(value: Any, limit: int = 80) -> str:
+    """``repr(value)`` for a message: shortened, and safe for integers too long to print."""
+    try:
+        text = repr(value)
+    except ValueError:  # an integer beyond Python's int → str digit limit
+        return f"an integer of about {int(value.bit_length() * 0.30103)} digits"
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
 def _convert(tp: Any, value: Any, path: str, meta: dict[str, Any]) -> Any:
     origin = typing.get_origin(tp)
     if origin in (Union, types.UnionType):
@@ -314,38 +324,43 @@ def _convert(tp: Any, value: Any, path: str, meta: dict[str, Any]) -> Any:
         if value not in allowed:
             near = difflib.get_close_matches(str(value), [str(a) for a in allowed], n=1)
             hint = f" (did you mean {near[0]!r}?)" if near else ""
-            raise ConfigError(f"{path}: {value!r} is not allowed{hint}", f"use one of {', '.join(map(repr, allowed))}")
+            raise ConfigError(f"{path}: {_show(value)} is not allowed{hint}", f"use one of {', '.join(map(repr, allowed))}")
         return value
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)) or len(value) != len(args):
-            raise ConfigError(f"{path}: expected {_describe(tp)}, got {value!r}", "fix the value in the profile or --set")
+            raise ConfigError(f"{path}: expected {_describe(tp)}, got {_show(value)}", "fix the value in the profile or --set")
         return tuple(_convert(a, v, f"{path}[{i}]", meta) for i, (a, v) in enumerate(zip(args, value, strict=True)))
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
-            raise ConfigError(f"{path}: expected a mapping of keys, got {value!r}", "write the section as key: value lines")
+            raise ConfigError(f"{path}: expected a mapping of keys, got {_show(value)}", "write the section as key: value lines")
         return build(typing.cast(type, tp), value, path)
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{path}: expected true or false, got {value!r}", "write true or false")
+            raise ConfigError(f"{path}: expected true or false, got {_show(value)}", "write true or false")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{path}: expected an integer, got {value!r}", _range_text(meta) or "write a whole number")
+            raise ConfigError(f"{path}: expected an integer, got {_show(value)}", _range_text(meta) or "write a whole number")
         _check_range(value, path, meta)
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{path}: expected a number, got {value!r}", _range_text(meta) or "write a number")
-        if not math.isfinite(float(value)):
-            raise ConfigError(f"{path}: {value!r} is not a finite number", _range_text(meta) or "write a finite number")
-        _check_range(float(value), path, meta)
-        return float(value)
+            raise ConfigError(f"{path}: expected a number, got {_show(value)}", _range_text(meta) or "write a number")
+        try:
+            number = float(value)
+        except OverflowError:
+            raise ConfigError(f"{path}: {_show(value)} is too large for a number",
+                              _range_text(meta) or "write a finite number") from None
+        if not math.isfinite(number):
+            raise ConfigError(f"{path}: {_show(value)} is not a finite number", _range_text(meta) or "write a finite number")
+        _check_range(number, path, meta)
+        return number
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{path}: expected a string, got {value!r}", "quote the value")
+            raise ConfigError(f"{path}: expected a string, got {_show(value)}", "quote the value")
         return value
-    raise ConfigError(f"{path}: unsupported value {value!r}", "check the profile against `follow profiles show`")
+    raise ConfigError(f"{path}: unsupported value {_show(value)}", "check the profile against `follow profiles show`")
 
 
 def _range_text(meta: dict[str, Any]) -> str:
@@ -366,7 +381,7 @@ def _check_range(value: float, path: str, meta: dict[str, Any]) -> None:
     lo, hi, gt = meta.get("lo"), meta.get("hi"), meta.get("gt")
     bad = (lo is not None and value < lo) or (hi is not None and value > hi) or (gt is not None and value <= gt)
     if bad:
-        raise ConfigError(f"{path}: {value!r} is out of range", _range_text(meta))
+        raise ConfigError(f"{path}: {_show(value)} is out of range", _range_text(meta))
 
 
 def build(cls: type, data: dict[str, Any], path: str = "") -> Any:
@@ -396,7 +411,7 @@ def _cross_check(obj: Any, path: str) -> None:
             raise ConfigError(f"{path}.singularity_slow_from must be below {path}.singularity_halt_at",
                               "e.g. 17 and 30 as MoveIt Servo")
         if any(lo >= hi for lo, hi in zip(obj.workspace_min_m, obj.workspace_max_m, strict=True)):
-            raise ConfigError(f"{path}.workspace_min_m must be below workspace_max_m on every axis",
+            raise ConfigError(f"{path}.workspace_min_m must be below {path}.workspace_max_m on every axis",
                               "fix the workspace box")
 
 
@@ -423,8 +438,14 @@ def list_profiles() -> dict[str, Path]:
 
 def _find(name_or_path: str) -> Path:
     p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        if not p.is_file():
+    try:
+        is_path = p.suffix in (".yaml", ".yml") or p.exists()
+        is_file = is_path and p.is_file()
+    except (OSError, ValueError) as exc:  # a name with a NUL byte, or too long for the file system
+        raise ConfigError(f"profile {_show(name_or_path)} is neither a profile name nor a usable path ({exc})",
+                          "give a path to a YAML file or a profile name") from None
+    if is_path:
+        if not is_file:
             raise ConfigError(f"profile file {name_or_path!r} does not exist", "give a path to a YAML file or a profile name")
         return p
     known = list_profiles()
@@ -444,6 +465,8 @@ def _read_yaml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}{where}: not valid YAML ({getattr(exc, 'problem', exc)})", "fix the syntax") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"cannot read profile {path}: {exc}", "check the path and permissions") from None
+    except (ValueError, RecursionError) as exc:  # an integer beyond Python's digit limit; absurdly deep nesting
+        raise ConfigError(f"{path}: not a usable profile ({_show(str(exc))})", "fix the value in the file") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -469,9 +492,18 @@ def _raw(name_or_path: str, chain: tuple[str, ...] = ()) -> dict[str, Any]:
     if parent is None:
         return data
     if not isinstance(parent, str):
-        raise ConfigError(f"{path}: extends must be a profile name, got {parent!r}", "write extends: NAME")
-    base = _raw(parent if not (path.parent / f"{parent}.yaml").is_file() else str(path.parent / f"{parent}.yaml"),
-                (*chain, key))
+        raise ConfigError(f"{path}: extends must be a profile name, got {_show(parent)}", "write extends: NAME")
+    sibling = path.parent / f"{parent}.yaml"
+    try:
+        target = str(sibling) if sibling.is_file() else parent
+    except (OSError, ValueError):  # no file system takes this name: _find says so
+        target = parent
+    try:
+        base = _raw(target, (*chain, key))
+    except ConfigError as exc:
+        if "extends" in exc.what:
+            raise
+        raise ConfigError(f"{path}: extends {_show(parent)}: {exc.what}", exc.fix) from None
     base.pop("description", None)
     return _merge(base, data)
 
@@ -486,14 +518,14 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         raise ConfigError(f"--set {text!r}: empty key", "e.g. --set perception.sor.k=30")
     try:
         value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError:
+    except (yaml.YAMLError, ValueError, RecursionError):
         value = raw
     return parts, value
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """Apply ``--set`` overrides to raw profile data (validation happens when building)."""
-    out = _merge({}, data)
+    """Apply ``--set`` overrides to a copy of raw profile data (validation happens when building)."""
+    out = copy.deepcopy(data)
     for text in overrides:
         parts, value = parse_override(text)
         node = out
@@ -509,6 +541,8 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
 
 def profile_from_dict(data: dict[str, Any], overrides: list[str] | None = None) -> Profile:
     """Build a profile from plain data (e.g. the copy stored in a recording), then apply overrides."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"a profile must be a mapping of sections, got {_show(data)}", "see `follow profiles show robust`")
     data = apply_overrides(data, overrides or [])
     data.pop("extends", None)
     return typing.cast(Profile, build(Profile, data))

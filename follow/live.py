@@ -117,9 +117,40 @@ class PacedSimRobot:
         self.sim.close()
 
 
-def open_live_robot(config: RobotConfig) -> Robot:
+def route_native_output(log_level: int) -> None:
+    """In the control loop's own process: send what native code (ur_rtde's C++ prints) writes to file descriptors
+    1 and 2 into logging (logger ``follow.robots.ur_rtde``, INFO), so a fault reads as the engine's one line and
+    ``--json`` stdout stays clean; the process' Python logging goes to the original stderr at ``log_level``."""
+    import multiprocessing
+    import os
+    import sys
+
+    if multiprocessing.parent_process() is None:  # thread mode: never take over the main process' terminal
+        return
+    terminal = os.fdopen(os.dup(2), "w", buffering=1)
+    sys.stderr = terminal
+    if not logging.getLogger().handlers:
+        logging.basicConfig(level=log_level, stream=terminal, format="%(levelname)s %(name)s: %(message)s")
+    read_fd, write_fd = os.pipe()
+    os.dup2(write_fd, 1)
+    os.dup2(write_fd, 2)
+    os.close(write_fd)
+    native = logging.getLogger("follow.robots.ur_rtde")
+
+    def forward() -> None:
+        with os.fdopen(read_fd, "r", errors="replace") as pipe:
+            for line in pipe:
+                if line.strip():
+                    native.info("%s", line.rstrip())
+
+    threading.Thread(target=forward, name="follow-native-output", daemon=True).start()
+
+
+def open_live_robot(config: RobotConfig, log_level: int = logging.WARNING) -> Robot:
     """The loop's robot factory: the wall-clock paced simulator for ``sim``, the backend for anything else; the
-    first state carries the real control period in ``extra["control_period_s"]`` for the planner and envelope."""
+    first state carries the real control period in ``extra["control_period_s"]`` for the planner and envelope.
+    ``log_level``: the engine's logging level, for the loop's own process."""
+    route_native_output(log_level)
     if config.type == "sim":
         return PacedSimRobot(config)
     from follow.robots import open_robot
@@ -212,7 +243,8 @@ def loop_spec(profile: Profile) -> LoopSpec:
     """The control loop of a live session (picklable: partials of this module's functions)."""
     import functools
 
-    return LoopSpec(robot_factory=functools.partial(open_live_robot, profile.robot),
+    level = logging.getLogger().getEffectiveLevel()
+    return LoopSpec(robot_factory=functools.partial(open_live_robot, profile.robot, level),
                     planner_factory=functools.partial(live_planner, profile),
                     envelope_factory=functools.partial(live_envelope, profile))
 

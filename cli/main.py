@@ -56,13 +56,18 @@ def record_cmd(
     scenario: Annotated[str | None, typer.Option("--scenario", help="thesis-xyz, lissajous, steps, still.")] = None,
     duration: Annotated[float | None, typer.Option("--duration", help="Seconds to record (scenario default).")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Synthetic noise seed.")] = None,
+    reference_robot: Annotated[str | None, typer.Option(
+        "--reference-robot", help="rtde://HOST: log that robot's TCP pose (RTDE) into the recording as the reference.")] = None,
     profile: ProfileOpt = "robust",
     overrides: SetOpt = None,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Record a camera session to ROS 2 MCAP (+ OUT.ref.csv, the reference TCP path, for synthetic cameras)."""
+    from contextlib import nullcontext
+
     from follow.record import record
+    from follow.reference_robot import open_reference_robot
 
     extra = [f"camera.type={camera}"]
     if scenario is not None:
@@ -71,17 +76,22 @@ def record_cmd(
         extra.append(f"camera.duration_s={duration}")
     if seed is not None:
         extra.append(f"camera.seed={seed}")
+    if reference_robot is not None:
+        extra.append("camera.realtime=true")  # the robot moves in real time: so must the camera
     prof = resolve_profile(profile, overrides, extra)
-    with progress_bar("recording", not as_json) as update:
-        summary = record(prof, output, force=force, progress=update)
+    with (open_reference_robot(reference_robot, prof.robot) if reference_robot else nullcontext()) as ref, \
+            progress_bar("recording", not as_json) as update:
+        summary = record(prof, output, force=force, progress=update, hook=ref)
     if as_json:
-        print_json(summary.to_dict())
+        print_json(summary.to_dict() | ({"reference_poses": ref.written} if ref is not None else {}))
         return
     console.print(f"wrote {summary.output} ({summary.frames} frames, {summary.duration_s:.1f} s, "
                   f"{summary.bytes_written / max(summary.frames, 1) / 1024:.0f} KiB/frame, "
                   f"{summary.dropped_frames} dropped)")
     if summary.reference:
         console.print(f"wrote {summary.reference} (reference TCP trajectory)")
+    if ref is not None:
+        console.print(f"logged {ref.written} TCP poses of {reference_robot} (the reference)")
 
 
 @app.command("replay")

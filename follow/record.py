@@ -7,7 +7,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -15,6 +15,7 @@ from follow import rosmsg
 from follow.cameras import open_camera
 from follow.errors import FollowError
 from follow.evaluate import Trajectory
+from follow.frames import DepthFrame
 from follow.kinematics import model_by_name
 from follow.mapping import reference_positions
 from follow.profile import CameraConfig, Profile
@@ -83,6 +84,14 @@ class RealtimePacer:
         return True
 
 
+class RecordHook(Protocol):
+    """More data written into the recording beside the frames (e.g. the reference robot's TCP pose)."""
+
+    def on_frame(self, recorder: McapRecorder, frame: DepthFrame) -> None: ...
+
+    def finish(self, recorder: McapRecorder) -> None: ...  # before the file is finished; never raises
+
+
 def reference_path_for(recording: str | Path) -> Path:
     """``recordings/xyz.mcap`` → ``recordings/xyz.ref.csv``."""
     p = Path(recording)
@@ -114,7 +123,7 @@ class RecordSummary:
 
 
 def record(profile: Profile, output: str | Path, *, force: bool = False, progress: Progress | None = None,
-           total_hint: int = 0) -> RecordSummary:
+           total_hint: int = 0, hook: RecordHook | None = None) -> RecordSummary:
     """Record the profile's camera to ``output`` (ROS 2 MCAP); for synthetic cameras also write the reference CSV.
 
     The reference is ``ref(t) = tcp_start + M · (tip(t) − tip(0))`` with tcp_start the FK of the profile's start
@@ -158,6 +167,8 @@ def record(profile: Profile, output: str | Path, *, force: bool = False, progres
                 recorder.write_point(TRUE_TIP_TOPIC, frame.stamp_s, frame.true_tip_m, frame.info.frame_id)
                 stamps.append(frame.stamp_s)
                 tips.append(np.asarray(frame.true_tip_m, dtype=np.float64))
+            if hook is not None:
+                hook.on_frame(recorder, frame)
             if first_stamp_s is None:
                 first_stamp_s = frame.stamp_s
             summary.frames += 1
@@ -169,6 +180,8 @@ def record(profile: Profile, output: str | Path, *, force: bool = False, progres
     finally:
         summary.dropped_frames = camera.dropped_frames + (pacer.dropped if pacer else 0)
         camera.close()
+        if hook is not None:
+            hook.finish(recorder)
         recorder.add_metadata("follow.summary", {
             "frames": str(summary.frames), "dropped_frames": str(summary.dropped_frames),
             "duration_s": f"{summary.duration_s:.6f}", "stopped_by": summary.stopped_by})

@@ -102,6 +102,8 @@ def replay_cmd(
     overrides: SetOpt = None,
     rate: Annotated[float | None, typer.Option("--rate", help="0: as fast as possible (default); 1.0: real time.")] = None,
     depth_topic: Annotated[str | None, typer.Option("--depth-topic", help="Depth Image topic (when several).")] = None,
+    robot: Annotated[str, typer.Option(
+        "--robot", help="sim: simulated time (default); rtde://HOST: the live loop on a real UR, in real time.")] = "sim",
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
@@ -109,6 +111,15 @@ def replay_cmd(
     from follow.engine import replay
 
     extra = [f"run.rate={rate}"] if rate is not None else []
+    if robot != "sim":
+        from cli.live_cmds import finish, live_panel
+        from follow.live import parse_robot, replay_live
+
+        prof = resolve_profile(profile, overrides, [*extra, *parse_robot(robot)])
+        with live_panel(not as_json) as status:
+            live = replay_live(prof, recording, output, force=force, depth_topic=depth_topic, status=status)
+        finish(live, as_json, f"Replay with {prof.name} on {robot}")
+        return
     prof = resolve_profile(profile, overrides, extra)
     with progress_bar("replaying", not as_json) as update:
         summary = replay(prof, recording, output, force=force, depth_topic=depth_topic, progress=update)

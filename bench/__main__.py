@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-MODULES = ("synthetic", "perception", "planning", "engine", "thesis", "recording", "control_loop")
+MODULES = ("synthetic", "perception", "planning", "engine", "thesis", "recording", "control_loop", "soak")
 
 
 def main(argv: list[str]) -> int:

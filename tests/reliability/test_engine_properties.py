@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from hypothesis import event, given
 from hypothesis import strategies as st
+from hypothesis.control import currently_in_test_context
 
 from follow.cameras.synthetic import render_frame
 from follow.engine import EngineCore
@@ -250,10 +251,11 @@ class Driver:
                 self.core.on_frame(DepthFrame(self.t_s, np.zeros((H, W), np.uint16), 0.001, INFO))
             self.cycle()
             k += 1
-        for kind, count in self.core.envelope.counts.items():
-            if count:
-                event(f"envelope: {kind}")  # shown by --hypothesis-show-statistics: what the cases exercised
-        event(f"planner: {self.profile.planner.type}")
+        if currently_in_test_context():  # shown by --hypothesis-show-statistics: what the cases exercised
+            for kind, count in self.core.envelope.counts.items():
+                if count:
+                    event(f"envelope: {kind}")
+            event(f"planner: {self.profile.planner.type}")
         return Session(p, np.array(self.q_sent), np.array(self.t_sent), self.last_target_t_s,
                        self.profile.safety.stale_target_s)
 

@@ -11,8 +11,10 @@ Each control cycle :meth:`SafetyEnvelope.filter` turns the planner's setpoint in
    joint speed limits, the TCP speed cap and MoveIt Servo's singularity scaling (condition number of the
    Jacobian: full speed below ``singularity_slow_from``, linearly down to a halt at ``singularity_halt_at``, only
    when moving toward the singularity);
-4. the change of joint velocity is limited to the acceleration limit;
-5. last, a command whose TCP would leave the workspace box itself is refused (the previous command is held).
+4. the change of joint velocity is limited to the acceleration limit, and no joint moves toward its hard limit faster
+   than a stop at that limit allows (so a halt never runs into a joint limit);
+5. last, a command whose TCP would leave the workspace box itself is refused: the arm brakes at the acceleration
+   limit instead, or, when even that would leave the box, the previous command is held.
 
 Events are reported on their rising edge (the first cycle a kind becomes active), and counted per kind in
 :attr:`SafetyEnvelope.counts`; an event's detail text is only built on that rising edge, and the forward kinematics,
@@ -313,24 +315,49 @@ class SafetyEnvelope:
             if not halted:
                 self._event("joint_accel_clamped", lambda: f"joint acceleration {ratio:.2f}× the limit scaled down",
                             t_s, fired, now)
-        v_new = self._v + dv
+        v_new = self._brake_before_limits(self._v + dv, t_s, fired, now)
         q_new = self._q + v_new * dt
-        # the joint limits themselves are hard
+        # the joint limits themselves are hard (braking above keeps the arm off them; this is the last resort)
         if (q_new < self.q_lo_hard).any() or (q_new > self.q_hi_hard).any():
             self._event("joint_position_clamped", lambda: "command at a hard joint limit: held", t_s, fired, now)
             q_new = np.clip(q_new, self.q_lo_hard, self.q_hi_hard)
             v_new = (q_new - self._q) / dt
         p_new = self._fk(q_new)[:3, 3]
         if not self._inside_box(p_new, self.box_lo_m, self.box_hi_m):
-            self._event("workspace_hold", lambda: f"command TCP {np.round(p_new, 3).tolist()} m outside the box: held",
-                        t_s, fired, now)
-            q_new = self._q.copy()
-            v_new = np.zeros(6)
+            # brake as hard as the acceleration limit allows; hold only when even that command would leave the box
+            peak = float(np.abs(self._v).max())
+            v_stop = self._v * (1.0 - min(1.0, self.a_max_rad_s2 * dt / peak)) if peak > 0.0 else self._v
+            q_stop = self._q + v_stop * dt
+            braked = bool((q_stop >= self.q_lo_hard).all() and (q_stop <= self.q_hi_hard).all()
+                          and self._inside_box(self._fk(q_stop)[:3, 3], self.box_lo_m, self.box_hi_m))
+            self._event("workspace_hold", lambda: f"command TCP {np.round(p_new, 3).tolist()} m outside the box: "
+                        + ("braking" if braked else "held"), t_s, fired, now)
+            q_new, v_new = (q_stop, v_stop) if braked else (self._q.copy(), np.zeros(6))
         self._q = q_new
         self._v = v_new
         self._t_s = t_s
         self._active = now
         return SafetyDecision(q_new.copy(), fired, halted, speed_scale)
+
+    def _brake_before_limits(self, v_rad_s: FloatArray, t_s: float, fired: list[SafetyEvent],
+                             now: set[str]) -> FloatArray:
+        """``v_rad_s`` with each joint no faster toward its hard limit than the braking speed from which a stop at the
+        acceleration limit ends on the limit (so that whatever follows, a halt included, stays inside the limits).
+
+        The cap shrinks by at most ``a·dt`` per cycle along such a stop, so lowering a speed to it never needs more
+        than the acceleration limit.
+        """
+        a, dt = self.a_max_rad_s2, self.dt_s
+        # a stop from a speed between two multiples of a·dt runs up to a·dt²/8 further than the curve says
+        slack = 0.125 * a * dt * dt
+        room_hi = np.maximum(self.q_hi_hard - self._q - slack, 0.0)
+        room_lo = np.maximum(self._q - self.q_lo_hard - slack, 0.0)
+        cap_hi = a * (np.sqrt(0.25 * dt * dt + 2.0 * room_hi / a) - 0.5 * dt)
+        cap_lo = a * (np.sqrt(0.25 * dt * dt + 2.0 * room_lo / a) - 0.5 * dt)
+        if (v_rad_s <= cap_hi).all() and (v_rad_s >= -cap_lo).all():
+            return v_rad_s
+        self._event("joint_position_clamped", lambda: "braking before a hard joint limit", t_s, fired, now)
+        return np.clip(v_rad_s, -cap_lo, cap_hi)
 
     def _clamp_target(self, q_set: FloatArray, t_s: float, fired: list[SafetyEvent],
                       now: set[str]) -> FloatArray | None:

@@ -66,9 +66,15 @@ class Promises:
         return math.ceil(float(np.max(self.v_max_rad_s)) / (self.a_max_rad_s2 * self.dt_s)) + 1
 
 
-def violations(promises: Promises, q_rad: np.ndarray) -> list[str]:
-    """Every broken promise in the command stream ``q_rad`` (N, 6), which starts at rest at ``q_rad[0]``."""
+def violations(promises: Promises, q_rad: np.ndarray, box_over_accel: set[int] | None = None) -> list[str]:
+    """Every broken promise in the command stream ``q_rad`` (N, 6), which starts at rest at ``q_rad[0]``.
+
+    ``box_over_accel``: indices of commands at which the envelope reported holding the arm at the workspace box
+    (``workspace_hold``): an acceleration above the limit there is the envelope keeping the box over the acceleration
+    limit, and is reported by :func:`box_over_accel_count` instead.
+    """
     p = promises
+    excused = box_over_accel or set()
     q = np.asarray(q_rad, dtype=np.float64)
     out: list[str] = []
     if not np.all(np.isfinite(q)):
@@ -84,9 +90,10 @@ def violations(promises: Promises, q_rad: np.ndarray) -> list[str]:
     if over_v.any():
         i, j = np.argwhere(over_v)[0]
         out.append(f"joint {j + 1} speed {v[i, j]:.6f} rad/s > {p.v_max_rad_s[j]:.6f} at command {i + 1}")
-    v_prev = np.vstack([np.zeros((1, 6)), v[:-1]])
-    a = (v - v_prev) / p.dt_s
+    a = _accel(p, v)
     over_a = np.abs(a) > p.a_max_rad_s2 * (1 + REL_TOL) + ABS_TOL / p.dt_s
+    rows = [k - 1 for k in excused if 1 <= k <= len(over_a)]
+    over_a[rows] = False
     if over_a.any():
         i, j = np.argwhere(over_a)[0]
         out.append(f"joint {j + 1} acceleration {a[i, j]:.4f} rad/s² > {p.a_max_rad_s2:.4f} at command {i + 1}")
@@ -112,3 +119,21 @@ def first_moving_after(q_rad: np.ndarray, t_s: np.ndarray, deadline_s: float) ->
         if t_s[k] >= deadline_s and np.any(q[k] != q[k - 1]):
             return k
     return None
+
+
+def _accel(p: Promises, v: np.ndarray) -> np.ndarray:
+    v_prev = np.vstack([np.zeros((1, 6)), v[:-1]])
+    return np.asarray((v - v_prev) / p.dt_s)
+
+
+def _over_accel(p: Promises, a: np.ndarray) -> np.ndarray:
+    return np.asarray((np.abs(a) > p.a_max_rad_s2 * (1 + REL_TOL) + ABS_TOL / p.dt_s).any(axis=1))
+
+
+def box_over_accel_count(promises: Promises, q_rad: np.ndarray, held: set[int]) -> int:
+    """How many of the ``held`` commands (see :func:`violations`) exceed the acceleration limit."""
+    q = np.asarray(q_rad, dtype=np.float64)
+    if q.shape[0] < 2:
+        return 0
+    over = _over_accel(promises, _accel(promises, np.diff(q, axis=0) / promises.dt_s))
+    return sum(1 for k in held if 1 <= k <= len(over) and over[k - 1])

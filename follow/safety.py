@@ -112,6 +112,28 @@ def _velocity_toward(target: FloatArray, q_set_prev: FloatArray, has_prev: bool,
     return v_des, scale
 
 
+@numba.njit(cache=True)
+def _brake_before(v: FloatArray, q: FloatArray, lo: FloatArray, hi: FloatArray, a: float,
+                  dt: float) -> tuple[FloatArray, bool]:  # pragma: no cover
+    """``v`` (rad/s) capped, joint by joint, at the braking speed toward the hard limits ``lo`` / ``hi`` (rad)."""
+    # a stop from a speed between two multiples of a·dt runs up to a·dt²/8 further than the curve says
+    slack = 0.125 * a * dt * dt
+    out = v.copy()
+    capped = False
+    for i in range(v.shape[0]):
+        room_hi = max(hi[i] - q[i] - slack, 0.0)
+        room_lo = max(q[i] - lo[i] - slack, 0.0)
+        cap_hi = a * (math.sqrt(0.25 * dt * dt + 2.0 * room_hi / a) - 0.5 * dt)
+        cap_lo = a * (math.sqrt(0.25 * dt * dt + 2.0 * room_lo / a) - 0.5 * dt)
+        if out[i] > cap_hi:
+            out[i] = cap_hi
+            capped = True
+        elif out[i] < -cap_lo:
+            out[i] = -cap_lo
+            capped = True
+    return out, capped
+
+
 _compiled = [False]
 
 
@@ -121,6 +143,7 @@ def warm_up() -> None:
     if not _compiled[0]:
         z = np.zeros(6)
         _velocity_toward(z, z, True, z, np.ones(6), 1.0, 0.002)
+        _brake_before(z, z, -np.ones(6), np.ones(6), 1.0, 0.002)
         _compiled[0] = True
 
 
@@ -347,17 +370,10 @@ class SafetyEnvelope:
         The cap shrinks by at most ``a·dt`` per cycle along such a stop, so lowering a speed to it never needs more
         than the acceleration limit.
         """
-        a, dt = self.a_max_rad_s2, self.dt_s
-        # a stop from a speed between two multiples of a·dt runs up to a·dt²/8 further than the curve says
-        slack = 0.125 * a * dt * dt
-        room_hi = np.maximum(self.q_hi_hard - self._q - slack, 0.0)
-        room_lo = np.maximum(self._q - self.q_lo_hard - slack, 0.0)
-        cap_hi = a * (np.sqrt(0.25 * dt * dt + 2.0 * room_hi / a) - 0.5 * dt)
-        cap_lo = a * (np.sqrt(0.25 * dt * dt + 2.0 * room_lo / a) - 0.5 * dt)
-        if (v_rad_s <= cap_hi).all() and (v_rad_s >= -cap_lo).all():
-            return v_rad_s
-        self._event("joint_position_clamped", lambda: "braking before a hard joint limit", t_s, fired, now)
-        return np.clip(v_rad_s, -cap_lo, cap_hi)
+        v, capped = _brake_before(v_rad_s, self._q, self.q_lo_hard, self.q_hi_hard, float(self.a_max_rad_s2), self.dt_s)
+        if capped:
+            self._event("joint_position_clamped", lambda: "braking before a hard joint limit", t_s, fired, now)
+        return v
 
     def _clamp_target(self, q_set: FloatArray, t_s: float, fired: list[SafetyEvent],
                       now: set[str]) -> FloatArray | None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,7 @@ from follow.kinematics import model_by_name
 from follow.perception import Detection
 from follow.profile import CameraConfig, Profile, profile_from_dict
 from follow.robots.sim import SimRobot
+from follow.safety import SafetyEnvelope
 from tests.reliability.envelope_check import Promises, box_over_accel_count, first_moving_after, violations
 from tests.reliability.fuzz import fuzz_settings
 
@@ -430,3 +432,27 @@ def test_a_one_dimensional_frame_gives_no_target() -> None:
     drv = Driver(profile)
     result = drv.core.on_frame(DepthFrame(0.0, np.zeros(W, np.uint16), 0.001, INFO))
     assert result.detection.point_m is None
+
+
+@pytest.mark.xfail(strict=True, reason="follow/engine.py SafetyLog.record treats SafetyDecision.events (rising edges "
+                   "only) as the set of active events: an event still active on the next cycle is logged as "
+                   "'<kind>_cleared' at once, and summary.safety_events counts rising edges instead of cycles")
+def test_the_run_log_reports_an_event_cleared_only_when_it_ends(tmp_path: Path) -> None:
+    from follow.engine import SafetyLog
+    from follow.recording import iter_messages
+    from follow.runlog import SAFETY_TOPIC, RunLog
+
+    profile = profile_from_dict({"planner": {"type": "direct"}})
+    envelope = SafetyEnvelope(profile.safety, profile.robot, model_by_name(profile.robot.model))
+    q0 = np.radians(np.asarray(profile.robot.q_start_deg))
+    envelope.reset(q0, 0.0)
+    run = RunLog(tmp_path / "run.mcap", profile.to_yaml(), force=False, camera_frame="cam")
+    log = SafetyLog(run)
+    beyond = q0.copy()
+    beyond[5] = 7.0  # past +2π: clamped every cycle
+    for k in range(1, 50):
+        log.record(k * 0.002, envelope.filter(beyond, k * 0.002, k * 0.002))
+    run.close()
+    kinds = [msg.name for _, _, _, msg in iter_messages(tmp_path / "run.mcap", {SAFETY_TOPIC})]
+    assert envelope.counts["joint_position_clamped"] == 49
+    assert "joint_position_clamped_cleared" not in kinds, kinds

@@ -51,6 +51,7 @@ log = logging.getLogger(__name__)
 PERIOD_KEY = "control_period_s"  # RobotState.extra key: the period the robot really runs at (s)
 SKIP_START_CYCLES = 5  # the first cycles include arming the watchdog (one command round trip): not in the period stats
 LATE_FACTOR = 1.5  # a period longer than this × nominal counts as late
+SWITCH_INTERVAL_S = 0.0005  # GIL switch interval while a live session runs (Python's default: 5 ms)
 
 
 # ============================================================================ loop-process side (picklable factories)
@@ -65,8 +66,9 @@ def sleep_until(deadline_s: float) -> None:
 
 class PacedSimRobot:
     """The simulated UR (:class:`follow.robots.sim.SimRobot`) paced in wall time: ``wait_cycle`` sleeps to the next
-    period boundary (absolute deadlines; an overrun counts the periods lost in ``missed_cycles``) before the plant
-    advances one period, so the simulator runs in real time at ``robot.control_period_s``."""
+    period boundary (absolute deadlines; an overrun after the first ``SKIP_START_CYCLES`` cycles counts the periods
+    lost in ``missed_cycles``) before the plant advances one period, so the simulator runs in real time at
+    ``robot.control_period_s``."""
 
     def __init__(self, config: RobotConfig) -> None:
         from follow.robots.sim import SimRobot
@@ -75,6 +77,7 @@ class PacedSimRobot:
         self._period_s = float(config.control_period_s)
         self._deadline_s: float | None = None
         self.missed_cycles = 0
+        self.cycles = 0
         self._state = self._mark(self.sim.state())
 
     def _mark(self, state: RobotState) -> RobotState:
@@ -102,9 +105,11 @@ class PacedSimRobot:
         self._deadline_s += self._period_s
         if now > self._deadline_s:
             lost = int((now - self._deadline_s) / self._period_s) + 1
-            self.missed_cycles += lost
+            if self.cycles >= SKIP_START_CYCLES:  # the loop raises its priority after its first cycle
+                self.missed_cycles += lost
             self._deadline_s += lost * self._period_s
         sleep_until(self._deadline_s)
+        self.cycles += 1
         self._state = self._mark(self.sim.wait_cycle())
         return self._state
 
@@ -458,6 +463,7 @@ class _Session:
         self.pacer: Any = None
         self.camera_dropped = 0
         self.pre_row: FloatArray | None = None
+        self.first_capture_s = 0.0
 
     # ------------------------------------------------------------------ logging
     def _stamp(self, t_host_s: float) -> float:
@@ -487,6 +493,7 @@ class _Session:
         if self.offset_s is None:  # before the first frame: no clock yet; the last row becomes the start state
             self.pre_row = last.copy()
             return
+        rows = rows[rows[:, COL["t_s"]] >= self.first_capture_s]  # earlier ones are summed up by the start state
         picked = rows if self.profile.run.log_every_cycle else rows[-1:]
         q0 = COL["q_actual_rad_0"]
         qc = COL["q_command_rad_0"]
@@ -667,7 +674,7 @@ class _Session:
 
     def _on_frame(self, core: EngineCore, loop: ControlLoop, frame: DepthFrame, t_capture_s: float) -> None:
         if self.offset_s is None:
-            self.offset_s = frame.stamp_s - t_capture_s
+            self.offset_s, self.first_capture_s = frame.stamp_s - t_capture_s, t_capture_s
             if self.run is not None:  # the start state, at the first frame's stamp (as a replay writes it)
                 row = self.pre_row
                 q = np.asarray(loop.info["q_rad"], dtype=np.float64) if row is None else row[COL["q_actual_rad_0"]:][:6]
@@ -768,7 +775,16 @@ def run_live(profile: Profile, output: str | Path | None = None, *, force: bool 
         raise ConfigError(f"--duration {duration_s!r} must be positive", "give the session length in seconds")
     session = _Session(profile, Path(output) if output is not None else None, force=force, duration_s=duration_s,
                        tail_s=tail_s, status=status, status_interval_s=status_interval_s, loop_mode=loop_mode)
-    return session.run_session()
+    import sys
+
+    # the engine thread must get the GIL from the capture thread quickly: a frame's goal, or a stop request,
+    # would otherwise wait up to the default 5 ms switch interval
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(min(previous, SWITCH_INTERVAL_S))
+    try:
+        return session.run_session()
+    finally:
+        sys.setswitchinterval(previous)
 
 
 def parse_camera(text: str) -> list[str]:

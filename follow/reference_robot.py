@@ -153,10 +153,9 @@ class ReferenceRobot:
         assert self._host_to_rec_s is not None and self._first_stamp_s is not None
         from follow.robots.rtde import pose_to_matrix
 
-        earliest_s = self._first_stamp_s - 1.0 / self.frequency_hz
         for ts, _, pose in batch:
             stamp_s = ts + self._ctrl_to_host_s + self._host_to_rec_s
-            if stamp_s < earliest_s:
+            if stamp_s < self._first_stamp_s:
                 continue
             recorder.write_pose(REFERENCE_POSE_TOPIC, stamp_s, pose_to_matrix(pose), BASE_FRAME)
             self.written += 1

@@ -1,0 +1,240 @@
+"""`follow follow`, `follow replay --robot rtde://…` and `follow record --reference-robot rtde://…` end to end.
+
+Every test runs the real `follow` entry point in a subprocess (exit codes and stderr as a user sees them); the
+robot is the real-time simulator or the real ur_rtde client against the fake controller (its own subprocess on its
+own loopback address). Assertions are on the run MCAP, the JSON summary and what the fake controller received.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from follow.cameras.scenarios import get_scenario
+from follow.evaluate import Trajectory, evaluate
+from follow.mapping import reference_positions
+from follow.profile import load_profile
+from follow.recording import REFERENCE_POSE_TOPIC, index_mcap, iter_messages, read_metadata
+from follow.trajectories import RUN_TCP_TOPIC, load_trajectory
+from tests.conftest import REPO, run_cli, run_follow
+from tests.fake_ur.harness import FakeUR, free_loopback, wait_for
+from tests.fake_ur.plant import fk_ur5
+
+# a loaded 2-core CI machine can delay the fake's 500 Hz stream: the other RTDE tests allow 0.3 s as well
+RTDE_SET = ["--set", "robot.rtde_data_timeout_s=0.3"]
+# the stop follows the fault or the request at once, not after some timeout (bench/live.py measures how fast: within
+# one control period; a test on a shared machine only checks it is immediate)
+PROMPT_MS = 50.0
+
+
+def _json(result: subprocess.CompletedProcess[str]) -> dict[str, Any]:
+    assert result.returncode == 0, result.stderr[-3000:]
+    data: dict[str, Any] = json.loads(result.stdout)
+    return data
+
+
+def _messages(path: Path, topic: str) -> list[tuple[float, Any]]:
+    return [(t, msg) for _, _, t, msg in iter_messages(path, {topic})]
+
+
+def _one_line(stderr: str) -> str:
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, stderr
+    assert "Traceback" not in stderr
+    return lines[0]
+
+
+# ---------------------------------------------------------------- the simulator in real time
+def test_follow_sim_synthetic_follows_the_fingertip_in_real_time(tmp_path: Path) -> None:
+    run = tmp_path / "live.mcap"
+    t0 = time.monotonic()
+    summary = _json(run_follow("follow", "--robot", "sim", "--camera", "synthetic", "--scenario", "lissajous",
+                               "--duration", "2", "--record", str(run), "--json"))
+    assert summary["stopped_by"] == "duration 2 s reached" and summary["error"] == ""
+    assert summary["control_hz"] == 500.0
+    assert 900 <= summary["cycles"] <= 1400  # ≈ 2 s at 500 Hz (plus the start-up), so paced in wall time
+    assert 45 <= summary["frames"] <= 62 and summary["targets"] == summary["frames"]  # ≈ 30 Hz
+    assert summary["stop_latency_ms"] < PROMPT_MS
+    assert time.monotonic() - t0 < 30
+    index = index_mcap(run)
+    assert not index.truncated
+    assert index.counts["/follow/target"] == summary["targets"]
+    assert index.counts[RUN_TCP_TOPIC] >= 900
+    assert "follow.summary" in index.metadata and "follow.profile" in index.metadata
+    tcp = load_trajectory(run, RUN_TCP_TOPIC)
+    assert 1.8 < tcp.t_s[-1] - tcp.t_s[0] < 2.6  # stamped in the camera's clock: the scenario's seconds
+    assert tcp.t_s[0] == pytest.approx(1 / 30, abs=0.02)
+    # the robot followed the scripted fingertip: score it against the scenario's truth mapped to the robot
+    t = np.arange(0.0, tcp.t_s[-1], 1 / 30)
+    ref = reference_positions(get_scenario("lissajous").tip_m(t), load_profile("robust").mapping, tcp.p_m[0])
+    ev = evaluate(Trajectory(t, ref), tcp)
+    assert np.linalg.norm(np.ptp(tcp.p_m, axis=0)) > 0.025  # it moved: a 2.5+ cm box
+    assert ev.rmse_3d_mm < 8.0, ev.to_dict()
+
+
+def test_target_loss_ends_with_a_controlled_stop(tmp_path: Path) -> None:
+    run = tmp_path / "lost.mcap"
+    summary = _json(run_follow("follow", "--duration", "20", "--record", str(run), "--json",
+                               "--set", "perception.crop.max_depth_m=0.6",  # the hand is farther: never a target
+                               "--set", "run.target_loss_stop_s=0.5"))
+    assert summary["stopped_by"] == "target lost for 0.5 s"
+    assert summary["targets"] == 0 and summary["frames"] >= 5
+    assert summary["safety_events"].get("stale_target_halt") == 1  # held still, never moved
+    assert index_mcap(run).counts.get("/follow/target", 0) == 0
+
+
+def test_ctrl_c_stops_the_robot_and_exits_130(tmp_path: Path) -> None:
+    run = tmp_path / "int.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "follow", "--duration", "30", "--record", str(run)],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert wait_for(run.exists, 20.0)
+        time.sleep(2.0)  # the run file opens before the robot: give the loop time to run
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert _one_line(err).startswith("interrupted: the robot was stopped and disconnected")
+    meta = read_metadata(run)["follow.summary"]
+    assert meta["interrupted"] == "True" and meta["stopped_by"] == "interrupted (Ctrl-C)"
+    assert float(meta["stop_latency_ms"]) < PROMPT_MS
+    assert index_mcap(run).counts[RUN_TCP_TOPIC] > 20 and int(meta["cycles"]) > 20
+
+
+# ---------------------------------------------------------------- the real ur_rtde client against the fake controller
+def test_follow_rtde_sends_servoj_and_stops(tmp_path: Path) -> None:
+    run = tmp_path / "rtde.mcap"
+    with FakeUR(free_loopback()) as fake:
+        summary = _json(run_follow("follow", "--robot", f"rtde://{fake.host}", "--duration", "1.5",
+                                   "--record", str(run), "--json", *RTDE_SET))
+        commands = [c for c in fake.commands() if c != "none"]
+        state = fake.state()
+    assert summary["robot"] == f"rtde://{fake.host}" and summary["control_hz"] == 500.0
+    assert summary["stopped_by"] == "duration 1.5 s reached" and summary["stop_latency_ms"] < PROMPT_MS
+    assert commands[0] == "set_watchdog" and commands[-3:] == ["servoStop", "stopJ", "stop_script"]
+    assert state["servoj_count"] >= 600
+    # what the run logs as sent is what the controller received, and the TCP is the controller's
+    (_, last_cmd), = _messages(run, "/follow/joint_command")[-1:]
+    assert np.allclose(np.asarray(last_cmd.position), state["last_servoj_q"], atol=1e-9)
+    (_, joints), = _messages(run, "/follow/joint_states")[-1:]
+    (_, pose), = _messages(run, RUN_TCP_TOPIC)[-1:]
+    p = pose.pose.position
+    assert np.allclose([p.x, p.y, p.z], fk_ur5(np.asarray(joints.position))[:3, 3], atol=1e-6)
+    assert index_mcap(run).counts["/follow/target"] == summary["targets"] >= 35
+
+
+def test_follow_cb3_runs_at_125_hz(tmp_path: Path) -> None:
+    with FakeUR(free_loopback(), "--version", "3.15.7.106331") as fake:
+        summary = _json(run_follow("follow", "--robot", f"rtde://{fake.host}", "--duration", "1", "--json",
+                                   *RTDE_SET))
+        servoj = next(e for e in fake.events() if e.get("name") == "servoJ")
+    assert summary["control_hz"] == 125.0 and 110 <= summary["cycles"] <= 200
+    assert servoj["args"][8] == 0.008  # servoJ time = the CB3 period
+    assert summary["period_ms"]["median"] == pytest.approx(8.0, abs=0.3)
+
+
+FAULTS = [
+    ("protective_stop", "protective stop on the robot at"),
+    ("stop_program", "the control program on the robot at .* is stopped"),
+    ("drop", "lost the RTDE connection to the robot at"),
+    ("stall", "no RTDE data from the robot at"),
+]
+
+
+@pytest.mark.parametrize(("kind", "message"), FAULTS, ids=[f[0] for f in FAULTS])
+def test_fault_stops_cleanly_with_one_line(tmp_path: Path, kind: str, message: str) -> None:
+    import re
+
+    run = tmp_path / f"{kind}.mcap"
+    with FakeUR(free_loopback(), "--faults", f"{kind}@0.6") as fake:
+        result = run_follow("follow", "--robot", f"rtde://{fake.host}", "--duration", "8", "--record", str(run),
+                            *RTDE_SET)
+        commands = fake.commands()
+        state = fake.state()
+        events = [e["event"] for e in fake.events()]
+    assert result.returncode == 1, result.stderr
+    line = _one_line(result.stderr)
+    assert line.startswith("error: ") and re.search(message, line), line
+    assert fake.host in line and " — " in line  # what happened — what to do
+    assert "fault" in events
+    if kind == "stall":
+        assert "servoStop" in commands  # the program still ran: the stop reached it
+    elif kind == "drop":  # the stop reached it over a reconnect, or the watchdog stopped the program
+        assert "servoStop" in commands or "watchdog_expired" in events
+        assert state["mode"] in ("halt", "stop")
+    else:
+        assert state["mode"] in ("halt", "stop")  # the controller itself brought the arm to rest
+    # the run up to the fault is intact and readable
+    index = index_mcap(run)
+    assert not index.truncated and index.counts[RUN_TCP_TOPIC] > 200 and index.counts["/follow/target"] > 10
+    meta = index.metadata["follow.summary"]
+    assert re.search(message, meta["error"]) and meta["stopped_by"].startswith("robot: ")
+    assert float(meta["stop_latency_ms"]) < PROMPT_MS  # the stop followed the fault at once
+    assert len(_messages(run, "/follow/joint_command")) == index.counts["/follow/joint_command"]
+
+
+def test_replay_on_a_robot_over_rtde(tmp_path: Path) -> None:
+    rec = tmp_path / "short.mcap"
+    run_cli("record", "--scenario", "lissajous", "--duration", "1", "-o", str(rec))
+    run = tmp_path / "short.run.mcap"
+    with FakeUR(free_loopback()) as fake:
+        summary = _json(run_follow("replay", str(rec), "-o", str(run), "--robot", f"rtde://{fake.host}", "--json",
+                                   *RTDE_SET))
+        commands = [c for c in fake.commands() if c != "none"]
+    assert summary["stopped_by"] == "end of stream" and summary["error"] == ""
+    assert summary["frames"] + summary["dropped_frames"] == 29  # every frame after the warm-up one, paced
+    assert summary["targets"] >= 25
+    assert commands[-3:] == ["servoStop", "stopJ", "stop_script"]
+    tcp = load_trajectory(run, RUN_TCP_TOPIC)
+    assert tcp.t_s[0] == pytest.approx(1 / 30, abs=0.02) and tcp.t_s[-1] > 0.9  # the recording's clock
+    ev = evaluate(load_trajectory(rec.with_name("short.ref.csv")), tcp)  # the arm followed the lissajous
+    assert np.linalg.norm(np.ptp(tcp.p_m, axis=0)) > 0.002 and ev.rmse_3d_mm < 3.0, ev.to_dict()
+
+
+def test_record_with_a_reference_robot_and_evaluate_against_it(tmp_path: Path) -> None:
+    from follow.profile import RobotConfig
+    from follow.robots.rtde import open_rtde
+
+    rec = tmp_path / "ref.mcap"
+    with FakeUR(free_loopback()) as fake:
+        proc = subprocess.Popen([sys.executable, "-m", "cli.main", "record", "--duration", "2.5", "-o", str(rec),
+                                 "--reference-robot", f"rtde://{fake.host}", "--json"],
+                                cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # the pendant program: a second client moves the arm while the camera records
+        robot = open_rtde(RobotConfig(type="rtde", host=fake.host, rtde_data_timeout_s=0.3))
+        try:
+            q0 = robot.state().q_rad
+            assert wait_for(rec.exists, 20.0)
+            time.sleep(0.6)
+            robot.move_to(q0 + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]), speed_rad_s=1.0, accel_rad_s2=4.0)
+            q1 = robot.state().q_rad
+        finally:
+            robot.close()
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert json.loads(out)["reference_poses"] > 150
+    index = index_mcap(rec)
+    assert index.topics[REFERENCE_POSE_TOPIC] == "geometry_msgs/msg/PoseStamped"
+    ref = load_trajectory(rec)  # a recording given as the reference: its reference topic
+    assert ref.t_s.size == index.counts[REFERENCE_POSE_TOPIC]
+    assert 2.0 < ref.t_s[-1] - ref.t_s[0] < 2.7 and 0.0 <= ref.t_s[0] < 0.02  # the recording clock
+    assert np.allclose(ref.p_m[0], fk_ur5(q0)[:3, 3], atol=1e-6)
+    assert np.linalg.norm(ref.p_m[-1] - fk_ur5(q1)[:3, 3]) < 1e-3  # the move is in the reference
+    assert np.linalg.norm(ref.p_m[-1] - ref.p_m[0]) > 0.1
+    # `follow evaluate REC RUN` takes the reference from the recording
+    run = tmp_path / "ref.run.mcap"
+    run_cli("replay", str(rec), "-o", str(run))
+    result = json.loads(run_cli("evaluate", str(rec), str(run), "--json").stdout)
+    expected = evaluate(load_trajectory(rec, REFERENCE_POSE_TOPIC), load_trajectory(run, RUN_TCP_TOPIC))
+    assert result["samples"] == expected.samples >= ref.t_s.size - 2  # all but the ones past the run's end
+    assert result["rmse_3d_mm"] == pytest.approx(expected.rmse_3d_mm)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-MODULES = ("synthetic", "perception", "planning", "engine", "thesis", "recording", "control_loop", "soak")
+MODULES = ("synthetic", "perception", "planning", "engine", "thesis", "recording", "control_loop", "soak", "live")
 
 
 def main(argv: list[str]) -> int:

@@ -459,6 +459,7 @@ class _Session:
         self.prev_row: FloatArray | None = None
         self.rows_seen = 0
         self.first_row_t_s: float | None = None
+        self.last_row_t_s = 0.0
         self.last_target_host_s = 0.0
         self.pacer: Any = None
         self.camera_dropped = 0
@@ -484,6 +485,7 @@ class _Session:
             self.periods.append(rows[skip:, COL["period_s"]].copy())
         st = self.status
         last = rows[-1]
+        self.last_row_t_s = float(last[COL["t_s"]])
         st.tcp_m = last[COL["tcp_x_m"]:COL["tcp_x_m"] + 3].copy()
         st.safety_mode, st.runtime_state = int(last[COL["safety_mode"]]), int(last[COL["runtime_state"]])
         st.halted = bool(last[COL["halted"]])
@@ -645,7 +647,7 @@ class _Session:
                         self.push_status(loop, slot, t0, period_s)
                         next_status = now + self.status_interval_s
             except BaseException as exc:
-                error = exc
+                error = _with_summary(exc, self.summary)
                 if isinstance(exc, KeyboardInterrupt):
                     self.summary.stopped_by, self.summary.interrupted = "interrupted (Ctrl-C)", True
                 elif isinstance(exc, FollowError):
@@ -669,7 +671,7 @@ class _Session:
                 self._finish(result, slot, stop_request_t, wall0, error)
         assert result is not None
         if result.error is not None:
-            raise result.error
+            raise _with_summary(result.error, self.summary)
         return self.summary
 
     def _on_frame(self, core: EngineCore, loop: ControlLoop, frame: DepthFrame, t_capture_s: float) -> None:
@@ -730,11 +732,23 @@ class _Session:
                 s.period_max_ms = float(periods.max() * 1e3)
                 s.jitter_p99_ms = float(np.percentile(np.abs(periods - nominal), 99) * 1e3)
                 s.late_cycles = int(np.sum(periods > LATE_FACTOR * nominal))
-        if self.first_row_t_s is not None and self.prev_row is not None:
-            s.duration_s = float(self.prev_row[COL["t_s"]]) - self.first_row_t_s
+        if self.first_row_t_s is not None:
+            s.duration_s = self.last_row_t_s - self.first_row_t_s
         if self.run is not None:
             with contextlib.suppress(FollowError):
                 self.run.close({k: str(v) for k, v in s.to_dict().items()})
+
+
+def _with_summary(error: BaseException, summary: LiveSummary) -> BaseException:
+    """``error`` carrying the session's summary as ``error.live_summary`` (filled in when the session ended)."""
+    setattr(error, "live_summary", summary)  # noqa: B010 - an attribute the class does not declare
+    return error
+
+
+def summary_of(error: BaseException) -> LiveSummary | None:
+    """The summary of the live session that ``error`` ended, or None."""
+    found = getattr(error, "live_summary", None)
+    return found if isinstance(found, LiveSummary) else None
 
 
 def _stop_loop(loop: ControlLoop) -> LoopResult:
@@ -767,7 +781,8 @@ def run_live(profile: Profile, output: str | Path | None = None, *, force: bool 
 
     Raises:
         FollowError: a robot fault or safety stop (its own class: SafetyError, DeviceError), a camera failure, an
-            unwritable output — always after the robot was stopped and the run file finished.
+            unwritable output — always after the robot was stopped and the run file finished; the session's
+            summary is attached (:func:`summary_of`).
     """
     if profile.robot.type not in ("sim", "rtde"):
         raise ConfigError(f"robot.type {profile.robot.type!r} cannot run live", "use sim or rtde")

@@ -1,0 +1,123 @@
+"""The live loop (`follow follow`) at 500 Hz with the robust profile's perception at 30 Hz.
+
+Runs :func:`follow.live.run_live` — capture thread, perception and run logging in this process, the control loop in
+its own process — on the real-time simulator and on the real ur_rtde client against the fake UR controller, and,
+for comparison, with the loop as a thread of this process. Prints median / p99 / max control period, p99 |jitter|,
+missed and late cycles, the camera rate, perception and capture → goal latency, and how fast the stop went out after
+the session ended (a requested stop) or after a protective stop injected into the fake controller (a fault), and
+the CPU time the hypervisor stole from this VM meanwhile (late cycles on a shared VM coincide with it).
+``python -m bench.live [--quick] [--seconds S]`` (30 s per case; quick 5 s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from follow.errors import FollowError
+from follow.live import LiveSummary, run_live, summary_of
+from follow.profile import load_profile
+from tests.fake_ur.harness import FakeUR
+
+HOSTS = ("127.0.0.21", "127.0.0.22", "127.0.0.23")
+
+
+@dataclass
+class Case:
+    name: str
+    robot: str
+    mode: str
+    fault: str | None = None
+
+
+@dataclass
+class Row:
+    case: Case
+    summary: LiveSummary
+    ended: str
+    steal_ms: float
+
+
+def steal_ms() -> float:
+    """CPU time the hypervisor took from this VM so far (all CPUs, /proc/stat ``steal``), ms; 0 off Linux."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return float(fields[8]) * 1000.0 / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def run_case(case: Case, seconds: float, host: str) -> Row:
+    """One live session of ``seconds`` (a fault case ends at its fault)."""
+    overrides = ["camera.scenario=lissajous", "robot.rtde_data_timeout_s=0.1"]
+    if case.robot == "rtde":
+        overrides += ["robot.type=rtde", f"robot.host={host}"]
+    profile = load_profile("robust", overrides)
+    fake = FakeUR(host, *(["--faults", case.fault] if case.fault else [])) if case.robot == "rtde" else None
+    steal0 = steal_ms()
+    try:
+        summary = run_live(profile, None, duration_s=seconds, loop_mode=case.mode)
+        ended = summary.stopped_by
+    except FollowError as exc:
+        found = summary_of(exc)
+        summary = found if found is not None else LiveSummary(output=Path(""))
+        ended = f"ended by the fault: {exc.what}"
+    finally:
+        if fake is not None:
+            fake.close()
+    return Row(case, summary, ended, steal_ms() - steal0)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Print the live-loop timing table."""
+    ap = argparse.ArgumentParser(prog="python -m bench.live")
+    ap.add_argument("--quick", action="store_true", help="5 s per case instead of 30 s")
+    ap.add_argument("--seconds", type=float, default=None)
+    args = ap.parse_args(argv if argv is not None else [])
+    quick = args.quick or os.environ.get("FOLLOW_BENCH_QUICK") == "1"
+    seconds = args.seconds or (5.0 if quick else 30.0)
+    console = Console(width=160)
+    cases = [Case("sim, loop process", "sim", "process"),
+             Case("fake UR (ur_rtde), loop process", "rtde", "process"),
+             Case("fake UR (ur_rtde), loop thread", "rtde", "thread"),
+             Case("fake UR, protective stop at 2 s", "rtde", "process", "protective_stop@2")]
+    rows: list[Row] = []
+    for case, host in zip(cases, (*HOSTS, HOSTS[0]), strict=True):
+        console.print(f"[bench.live] {case.name}: {seconds:g} s ...")
+        t0 = time.monotonic()
+        rows.append(run_case(case, seconds, host))
+        console.print(f"[bench.live]   done in {time.monotonic() - t0:.1f} s: {rows[-1].ended}")
+    table = Table(title=f"`follow follow` (robust, synthetic camera 30 Hz) — control loop at 500 Hz, {seconds:g} s "
+                        f"per case, {os.cpu_count()} CPUs")
+    for col in ("case", "cycles", "median ms", "p99 ms", "max ms", "p99 |jitter| ms", "missed", "late > 1.5×",
+                "fps", "perception ms (p99)", "capture→goal ms (p99)", "stop after ms", "VM steal ms"):
+        table.add_column(col, justify="left" if col == "case" else "right")
+    for r in rows:
+        s = r.summary
+        perception = s.stage_stats.get("perception")
+        latency = s.stage_stats.get("latency")
+        fps = s.frames / s.duration_s if s.duration_s else 0.0
+        table.add_row(r.case.name, str(s.cycles), f"{s.period_median_ms:.3f}", f"{s.period_p99_ms:.3f}",
+                      f"{s.period_max_ms:.3f}", f"{s.jitter_p99_ms:.3f}", str(s.missed_cycles), str(s.late_cycles),
+                      f"{fps:.1f}", f"{perception.p99_ms:.2f}" if perception else "—",
+                      f"{latency.p99_ms:.2f}" if latency else "—",
+                      f"{s.stop_latency_ms:.3f}" if s.stop_latency_ms is not None else "—", f"{r.steal_ms:.0f}")
+    console.print(table)
+    for r in rows:
+        console.print(f"{r.case.name}: {r.ended}")
+    by = {r.case.name: r.summary for r in rows}
+    proc, thread = by.get(cases[1].name), by.get(cases[2].name)
+    if proc is not None and thread is not None and proc.jitter_p99_ms > 0:
+        console.print(f"thread / process p99 |jitter| ratio: {thread.jitter_p99_ms / proc.jitter_p99_ms:.1f}×")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

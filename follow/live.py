@@ -3,9 +3,9 @@ the real-time control loop (:class:`follow.control_loop.ControlLoop`, its own pr
 
 Three activities run concurrently so that perception never delays control:
 
-* a capture thread reads ``camera.frames()`` (recorded and synthetic streams are paced at their own stamps, as a
-  device would deliver them) into a one-frame "latest" slot — a frame the engine had no time for is overwritten and
-  counted in ``dropped_frames``;
+* a capture thread reads ``camera.frames()`` (a recording is paced at its own stamps; the synthetic camera renders
+  each frame when it is due, skipping those it is too late for, as a device would) into a one-frame "latest" slot —
+  a frame the engine had no time for is overwritten; both losses are counted in ``dropped_frames``;
 * the main thread runs :meth:`follow.engine.EngineCore.on_frame` (the same perception and mapping code as
   ``follow replay``) on each new frame and publishes the goal into the control loop's goal slot; it also drains the
   loop's log ring into the run MCAP (:class:`follow.runlog.RunLog`, the topics of a replay) and builds the status
@@ -291,15 +291,47 @@ class LatestFrame:
             return item
 
 
+class SyntheticClock:
+    """The synthetic camera as a live device: frame k is rendered when it is due (``k / fps_hz`` s after the start),
+    and when rendering fell behind, the frames whose time has passed are skipped (counted in ``dropped``) — the
+    stream stays in step with the wall clock however slow the machine, as a real camera's does."""
+
+    def __init__(self, config: CameraConfig) -> None:
+        self.config = config
+        self.dropped = 0
+
+    def frames(self, first_index: int, stop: threading.Event) -> Iterator[DepthFrame]:
+        """Frames ``first_index`` … the scenario's last, paced in wall time from now."""
+        from follow.cameras.synthetic import frame_count, render_frame
+
+        period_s = 1.0 / self.config.fps_hz
+        n = frame_count(self.config)
+        origin = time.perf_counter() - first_index * period_s
+        k = first_index
+        while k < n and not stop.is_set():
+            due_k = int((time.perf_counter() - origin) / period_s)
+            if due_k > k:  # late: the frames in between are gone, as on a device
+                self.dropped += min(due_k, n) - k
+                k = due_k
+                if k >= n:
+                    return
+            wait_s = origin + k * period_s - time.perf_counter()
+            if wait_s > 0:
+                time.sleep(wait_s)
+            yield render_frame(self.config, k * period_s)
+            k += 1
+
+
 def _capture(frames: Iterator[DepthFrame], slot: LatestFrame, stop: threading.Event, pacer: Any) -> None:
-    """The capture thread: frames into the slot, paced at their stamps by ``pacer`` (recorded and synthetic
-    streams; None for devices, which deliver at their own rate)."""
+    """The capture thread: frames into the slot, paced at their stamps by ``pacer`` for a recording (a
+    :class:`follow.record.RealtimePacer`; devices and the synthetic clock deliver at their own rate)."""
     error: BaseException | None = None
+    admit = getattr(pacer, "admit", None)
     try:
         for frame in frames:
             if stop.is_set():
                 break
-            if pacer is not None and not pacer.admit(frame.stamp_s):
+            if admit is not None and not admit(frame.stamp_s):
                 continue
             slot.put(frame, time.monotonic())
     except BaseException as exc:  # handed to the engine, which stops the robot and raises it
@@ -599,7 +631,10 @@ class _Session:
                 live_profile = profile.replace(robot=dataclasses.replace(profile.robot, control_period_s=period_s))
                 core = EngineCore(live_profile, camera.info, q0, first.stamp_s)
                 self.log_rows(loop.drain())
-                if profile.camera.type in ("synthetic", "mcap"):
+                if profile.camera.type == "synthetic":  # rendered at the time it is due, as a device would
+                    self.pacer = SyntheticClock(profile.camera)
+                    frames = self.pacer.frames(first.index + 1, stop_capture)
+                elif profile.camera.type == "mcap":
                     from follow.record import RealtimePacer
 
                     self.pacer = RealtimePacer(1.0 / profile.camera.fps_hz)

@@ -105,7 +105,7 @@ class EngineCore:
         t1 = self.timer()
         target = detection.point_m
         goal = self.mapper.update(target, frame.stamp_s)
-        if target is not None:
+        if target is not None and bool(np.all(np.isfinite(target))):
             self.last_target_t_s = frame.stamp_s
         t2 = self.timer()
         if goal.published and goal.T_base_goal is not None:
@@ -176,15 +176,15 @@ class SafetyLog:
         self.counts: Counter[str] = Counter()
 
     def record(self, t_s: float, decision: SafetyDecision) -> None:
-        """Note this cycle's events (counted every cycle, written on change)."""
-        kinds = {e.kind for e in decision.events}
+        """Note this cycle's events: every active kind is counted each cycle; a kind is written when it starts
+        (with the envelope's detail) and when it ends (``<kind>_cleared``)."""
+        for kind in decision.active:
+            self.counts[kind] += 1
         for event in decision.events:
-            self.counts[event.kind] += 1
-            if event.kind not in self.active:
-                self.run.safety(t_s, event.kind, event.detail, level=2 if decision.halted else 1)
-        for ended in self.active - kinds:
+            self.run.safety(t_s, event.kind, event.detail, level=2 if decision.halted else 1)
+        for ended in self.active - decision.active:
             self.run.safety(t_s, f"{ended}_cleared", "", level=0)
-        self.active = kinds
+        self.active = set(decision.active)
 
 
 def _pace(rate: float, wall_start: float, sim_elapsed_s: float) -> None:

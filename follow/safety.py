@@ -73,12 +73,14 @@ class SafetyDecision:
     Attributes:
         q_command_rad: the joint command to send (6,), rad — always finite and inside the envelope.
         events: kinds that became active this cycle.
+        active: every kind active this cycle (rising edges and continuing ones).
         halted: the arm is being brought to (or held at) rest: stale target, NaN setpoint, singularity halt.
         speed_scale: the singularity speed scale in [0, 1] (0 when halted).
     """
 
     q_command_rad: FloatArray
     events: list[SafetyEvent] = field(default_factory=list)
+    active: frozenset[str] = frozenset()
     halted: bool = False
     speed_scale: float = 1.0
 
@@ -360,7 +362,7 @@ class SafetyEnvelope:
         self._v = v_new
         self._t_s = t_s
         self._active = now
-        return SafetyDecision(q_new.copy(), fired, halted, speed_scale)
+        return SafetyDecision(q_new.copy(), fired, frozenset(now), halted, speed_scale)
 
     def _brake_before_limits(self, v_rad_s: FloatArray, t_s: float, fired: list[SafetyEvent],
                              now: set[str]) -> FloatArray:

@@ -402,9 +402,6 @@ def test_a_start_outside_the_workspace_box_is_refused_before_any_command() -> No
     assert robot.commands_sent == 0
 
 
-@pytest.mark.xfail(strict=True, reason="follow/engine.py EngineCore.on_frame refreshes last_target_t_s for any "
-                   "detection that is not None, a non-finite one included, so the stale-target halt never fires "
-                   "while such detections keep coming")
 def test_non_finite_detections_do_not_count_as_fresh_targets() -> None:
     profile = profile_from_dict({"planner": {"type": "direct"}, "perception": {"backend": "fast"}})
     drv = Driver(profile)
@@ -412,8 +409,8 @@ def test_non_finite_detections_do_not_count_as_fresh_targets() -> None:
     drv.core.pipeline = script  # type: ignore[assignment]
     blank = DepthFrame(0.0, np.zeros((0, 0), np.uint16), 0.001, INFO)
     script.next = np.array([0.0, 0.0, 1.0])
+    t_fresh = blank.stamp_s  # the stamp of the last finite detection
     drv.frame(blank)
-    t_fresh = drv.t_s
     script.next = np.array([np.nan, np.nan, np.nan])
     for _ in range(10):
         blank.stamp_s = drv.t_s
@@ -434,9 +431,6 @@ def test_a_one_dimensional_frame_gives_no_target() -> None:
     assert result.detection.point_m is None
 
 
-@pytest.mark.xfail(strict=True, reason="follow/engine.py SafetyLog.record treats SafetyDecision.events (rising edges "
-                   "only) as the set of active events: an event still active on the next cycle is logged as "
-                   "'<kind>_cleared' at once, and summary.safety_events counts rising edges instead of cycles")
 def test_the_run_log_reports_an_event_cleared_only_when_it_ends(tmp_path: Path) -> None:
     from follow.engine import SafetyLog
     from follow.recording import iter_messages

@@ -19,7 +19,7 @@ from typing import Any, Union
 
 import pytest
 import yaml
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from follow.errors import ConfigError
@@ -240,13 +240,19 @@ _override_value = st.one_of(st.sampled_from(["1", "-1", "1e400", "nan", "[1, 2",
                             garbage.map(lambda v: yaml.safe_dump(v, default_flow_style=True).strip()))
 
 
+def _prefixes(key: str) -> tuple[str, ...]:
+    parts = [p for p in key.strip().split(".") if p]
+    return tuple(".".join(parts[: i + 1]) for i in range(len(parts)))
+
+
 @fuzz_settings(200)
+@example(profile="raw", sets=[("0.0", "1")])
 @given(profile=st.sampled_from(sorted(SHIPPED_DATA)), sets=st.lists(st.tuples(_override_key, _override_value),
                                                                      min_size=1, max_size=3))
 def test_set_overrides_are_valid_or_name_the_key(profile: str, sets: list[tuple[str, str]]) -> None:
     overrides = [f"{k}={v}" for k, v in sets]
-    edits = [Edit(o, (k.strip().strip("."),) if k.strip().strip(".") else ("--set",)) for o, (k, _) in
-             zip(overrides, sets, strict=True)]
+    # an unknown key is named where it stops being valid: any leading part of the dotted key
+    edits = [Edit(o, _prefixes(o.partition("=")[0]) or ("--set",)) for o in overrides]
     assert_valid_or_names_the_key(lambda: load_profile(profile, overrides), [*edits, Edit("--set", ("--set",))])
 
 

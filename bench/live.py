@@ -57,7 +57,7 @@ def steal_ms() -> float:
 
 def run_case(case: Case, seconds: float, host: str) -> Row:
     """One live session of ``seconds`` (a fault case ends at its fault)."""
-    overrides = ["camera.scenario=lissajous", "robot.rtde_data_timeout_s=0.1"]
+    overrides = ["camera.scenario=lissajous", f"camera.duration_s={seconds + 5:g}", "robot.rtde_data_timeout_s=0.1"]
     if case.robot == "rtde":
         overrides += ["robot.type=rtde", f"robot.host={host}"]
     profile = load_profile("robust", overrides)
@@ -104,10 +104,9 @@ def main(argv: list[str] | None = None) -> None:
         s = r.summary
         perception = s.stage_stats.get("perception")
         latency = s.stage_stats.get("latency")
-        fps = s.frames / s.duration_s if s.duration_s else 0.0
         table.add_row(r.case.name, str(s.cycles), f"{s.period_median_ms:.3f}", f"{s.period_p99_ms:.3f}",
                       f"{s.period_max_ms:.3f}", f"{s.jitter_p99_ms:.3f}", str(s.missed_cycles), str(s.late_cycles),
-                      f"{fps:.1f}", f"{perception.p99_ms:.2f}" if perception else "—",
+                      f"{s.camera_fps_hz:.1f}", f"{perception.p99_ms:.2f}" if perception else "—",
                       f"{latency.p99_ms:.2f}" if latency else "—",
                       f"{s.stop_latency_ms:.3f}" if s.stop_latency_ms is not None else "—", f"{r.steal_ms:.0f}")
     console.print(table)

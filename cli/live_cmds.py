@@ -72,7 +72,8 @@ def live_panel(enabled: bool) -> Iterator[Callable[[LiveStatus], None] | None]:
 def summary_view(s: LiveSummary, title: str) -> Group:
     """The session table plus the control loop's timing and how it ended."""
     stop = f"{s.stop_latency_ms:.2f} ms" if s.stop_latency_ms is not None else "n/a"
-    lines = (f"control: {s.robot} at {s.control_hz:.0f} Hz, {s.cycles} cycles, period median "
+    lines = (f"camera: {s.camera_fps_hz:.1f} fps, {s.dropped_frames} frames dropped\n"
+             f"control: {s.robot} at {s.control_hz:.0f} Hz, {s.cycles} cycles, period median "
              f"{s.period_median_ms:.3f} / p99 {s.period_p99_ms:.3f} / max {s.period_max_ms:.3f} ms, p99 jitter "
              f"{s.jitter_p99_ms:.3f} ms, {s.missed_cycles} missed, {s.late_cycles} late; stop sent after {stop}\n"
              f"ended: {s.stopped_by}")

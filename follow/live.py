@@ -389,6 +389,7 @@ class LiveSummary(SessionSummary):
     """What a live session did: the replay summary plus the control loop's timing and how it stopped."""
 
     robot: str = ""
+    camera_fps_hz: float = 0.0
     control_hz: float = 0.0
     missed_cycles: int = 0
     late_cycles: int = 0
@@ -403,7 +404,8 @@ class LiveSummary(SessionSummary):
     def to_dict(self) -> dict[str, object]:
         """Plain data for ``--json`` and the run's metadata."""
         out = super().to_dict()
-        out.update({"robot": self.robot, "control_hz": self.control_hz, "missed_cycles": self.missed_cycles,
+        out.update({"robot": self.robot, "camera_fps_hz": self.camera_fps_hz, "control_hz": self.control_hz,
+                    "missed_cycles": self.missed_cycles,
                     "late_cycles": self.late_cycles, "period_ms": {"median": self.period_median_ms,
                                                                    "p99": self.period_p99_ms, "max": self.period_max_ms},
                     "jitter_p99_ms": self.jitter_p99_ms, "stop_latency_ms": self.stop_latency_ms,
@@ -497,6 +499,7 @@ class _Session:
         self.camera_dropped = 0
         self.pre_row: FloatArray | None = None
         self.first_capture_s = 0.0
+        self.last_capture_s = 0.0
 
     # ------------------------------------------------------------------ logging
     def _stamp(self, t_host_s: float) -> float:
@@ -725,6 +728,7 @@ class _Session:
             loop.set_goal(goal.T_base_goal, t_capture_s)
         t_out = time.monotonic()
         self.frame_times.append(t_capture_s)
+        self.last_capture_s = t_capture_s
         stage_ms = {k: v for k, v in result.stage_ms.items() if k != "plan"}
         stage_ms["latency"] = (t_out - t_capture_s) * 1e3  # capture → goal in the control loop's slot
         self.summary.frames += 1
@@ -767,6 +771,8 @@ class _Session:
                 s.period_max_ms = float(periods.max() * 1e3)
                 s.jitter_p99_ms = float(np.percentile(np.abs(periods - nominal), 99) * 1e3)
                 s.late_cycles = int(np.sum(periods > LATE_FACTOR * nominal))
+        if s.frames > 1 and self.last_capture_s > self.first_capture_s:
+            s.camera_fps_hz = (s.frames - 1) / (self.last_capture_s - self.first_capture_s)
         if self.first_row_t_s is not None:
             s.duration_s = self.last_row_t_s - self.first_row_t_s
         if self.run is not None:

@@ -108,9 +108,8 @@ def follow_cmd(
 ) -> None:
     """Follow the fingertip live: camera → perception → planner → robot at the robot's rate, with a live panel.
 
-    Ctrl-C, the duration, target loss, the end of a recording, a robot fault or an error all end in a controlled
-    stop (servoStop/stopJ) and a clean disconnect.
-    """
+    Ctrl-C, the duration, target loss, the end of a recording, a robot fault or an error all end in a controlled stop (servoStop/stopJ) and a clean disconnect.
+    """  # noqa: E501 - typer shows each docstring line as is
     from follow.live import parse_camera, parse_robot, run_live
 
     extra = [*parse_camera(camera), *parse_robot(robot)]

@@ -386,7 +386,13 @@ class LiveStatus:
 
 @dataclass
 class LiveSummary(SessionSummary):
-    """What a live session did: the replay summary plus the control loop's timing and how it stopped."""
+    """What a live session did: the replay summary plus the control loop's timing and how it stopped.
+
+    ``safety_events`` counts how often each envelope event kind began (the loop forwards rising edges only);
+    ``missed_cycles`` is the robot backend's count of lost periods, ``late_cycles`` the periods longer than 1.5×
+    nominal after the first ``SKIP_START_CYCLES``; ``stop_latency_ms`` runs from the fault the loop caught, or
+    from the engine's stop request, to the stop command.
+    """
 
     robot: str = ""
     camera_fps_hz: float = 0.0
@@ -485,7 +491,6 @@ class _Session:
         self.samples: dict[str, list[float]] = {}
         self.periods: list[FloatArray] = []
         self.safety_counts: Counter[str] = Counter()
-        self.active_events: set[str] = set()
         self.status = LiveStatus(robot=self.summary.robot, camera=camera_description(profile.camera))
         self.frame_times: deque[float] = deque(maxlen=64)
         self.run: Any = None
@@ -546,15 +551,12 @@ class _Session:
             self.prev_row = row
 
     def log_events(self, loop: ControlLoop) -> None:
+        # the envelope reports a kind on the cycle it begins and the loop forwards those: count and log each one
         for event in loop.events():
-            kinds = set(event.kinds)
             for kind, detail in zip(event.kinds, event.details or [""] * len(event.kinds), strict=False):
-                if kind in self.active_events:
-                    continue
                 self.safety_counts[kind] += 1
                 if self.run is not None:
                     self.run.safety(self._stamp(event.t_s), kind, detail, level=2 if "halt" in kind else 1)
-            self.active_events = kinds
             self.status.safety_last = ", ".join(event.kinds)
 
     def log_frame(self, frame: DepthFrame, result: Any, stage_ms: dict[str, float]) -> None:
@@ -723,7 +725,8 @@ class _Session:
                 self.prev_row = row
         result = core.on_frame(frame)
         goal = result.goal
-        has_target = result.detection.point_m is not None
+        point = result.detection.point_m
+        has_target = point is not None and bool(np.all(np.isfinite(point)))  # as EngineCore's fresh target
         if has_target and goal.T_base_goal is not None:
             loop.set_goal(goal.T_base_goal, t_capture_s)
         t_out = time.monotonic()

@@ -87,10 +87,12 @@ class Pipeline:
     # ------------------------------------------------------------------ public
     def process(self, frame: DepthFrame) -> Detection:
         """Run the chain on one frame. Never raises on bad pixel data (NaN, zeros, saturated): no target instead."""
-        h, w = np.shape(frame.depth)[:2]
-        if np.ndim(frame.depth) != 2 or (w, h) != (self.info.width, self.info.height):
+        shape = np.shape(frame.depth)
+        if len(shape) != 2 or (shape[1], shape[0]) != (self.info.width, self.info.height):
+            size = "×".join(str(n) for n in reversed(shape)) or "a scalar"
             return Detection(None, 0.0, None, {"input": int(np.size(frame.depth))}, {},
-                             f"frame is {w}×{h}, camera info says {self.info.width}×{self.info.height}")
+                             f"frame is {size}, camera info says {self.info.width}×{self.info.height}")
+        h, w = shape
         if not (math.isfinite(frame.depth_unit_m) and frame.depth_unit_m > 0):
             return Detection(None, 0.0, None, {"input": h * w}, {}, f"invalid depth unit {frame.depth_unit_m}")
         if self.config.backend == "fast" and not self._needs_cloud():

@@ -421,9 +421,6 @@ def test_non_finite_detections_do_not_count_as_fresh_targets() -> None:
     assert drv.core.last_target_t_s == pytest.approx(t_fresh, abs=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="follow/perception/pipeline.py Pipeline.process unpacks np.shape(depth)[:2] "
-                   "into (h, w) before checking ndim, so a 1-D depth array raises ValueError instead of giving "
-                   "no target")
 def test_a_one_dimensional_frame_gives_no_target() -> None:
     profile = profile_from_dict({"perception": {"backend": "fast"}})
     drv = Driver(profile)

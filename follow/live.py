@@ -798,11 +798,24 @@ def summary_of(error: BaseException) -> LiveSummary | None:
 def _stop_loop(loop: ControlLoop) -> LoopResult:
     """``loop.stop()`` that never raises (it runs in ``finally``): a failure becomes the result's error."""
     try:
-        return loop.stop()
+        result = loop.stop()
     except Exception as exc:  # a loop that never started cannot be joined
         log.debug("stopping the control loop failed", exc_info=True)
         return LoopResult("error", DeviceError(f"the control loop could not be stopped cleanly ({exc})",
                                                "check the robot: it may still hold its last target"))
+    # a loop process that died (a crash in native code) never reports: say so, with its signal
+    exitcode = getattr(getattr(loop, "_runner", None), "exitcode", None)
+    if result.error is not None and result.cycles == 0 and isinstance(exitcode, int) and exitcode < 0:
+        import signal as signals
+
+        try:
+            name = signals.Signals(-exitcode).name
+        except ValueError:
+            name = f"signal {-exitcode}"
+        result.error = DeviceError(f"the control loop process died ({name}) without reporting",
+                                   "the robot's watchdog stops its program within 1/robot.rtde_watchdog_hz s; "
+                                   "check the robot, then rerun with --debug and report it")
+    return result
 
 
 def run_live(profile: Profile, output: str | Path | None = None, *, force: bool = False,

@@ -6,41 +6,20 @@ its mean distance ≤ threshold. Non-finite points get distance 0 and are kept, 
 ROR: keep a point when at least ``min_neighbors`` OTHER points lie within ``radius`` (squared distance ≤ r²);
 non-finite points are removed.
 
-Neighbour searches are exact (:mod:`follow.perception.grid`) and squared distances are float32 ``dx² + dy² + dz²``
-as FLANN computes them, so the decisions match PCL's.
+Neighbour searches are exact (:mod:`follow.perception.knn`, :mod:`follow.perception.grid`) and squared distances are
+float32 ``dx² + dy² + dz²`` as FLANN computes them, so the decisions match PCL's.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
-from numba import njit
 
 from follow.frames import Float32Array
-from follow.perception import grid
+from follow.perception import grid, knn
 from follow.perception.cloud import BoolArray, as_points, finite_mask
 
-
-@njit(cache=True, nogil=True)
-def _mean_knn_core(pts, k, cell):  # type: ignore[no-untyped-def]
-    sq = grid.knn_sq_dists(pts, cell, k + 1)
-    n = pts.shape[0]
-    out = np.zeros(n, np.float32)
-    for i in range(n):
-        acc = 0.0
-        # the query point itself comes first (distance 0); sqrt in double, as PCL
-        for j in range(1, k + 1):
-            if sq[i, j] < np.inf:
-                acc += math.sqrt(np.float64(sq[i, j]))
-        out[i] = np.float32(acc / k)
-    return out
-
-
-def _mean_knn_dists(pts: Float32Array, k: int, cell_m: float) -> Float32Array:
-    """PCL's per-point mean distance to the k nearest other points (float32, m)."""
-    out: Float32Array = _mean_knn_core(pts, k, cell_m)
-    return out
+BRUTE_FORCE_MAX_POINTS = 64  # below this the brute force is as fast, and also serves n ≤ k
+CELL_SAMPLES = 8  # points whose k-th neighbour distance sizes the grid (speed only)
 
 
 def sor_mean_distances(cloud: Float32Array, k: int) -> tuple[Float32Array, BoolArray]:
@@ -58,7 +37,12 @@ def sor_mean_distances(cloud: Float32Array, k: int) -> tuple[Float32Array, BoolA
     n = len(good)
     if n == 0:
         return out, ok
-    out[ok] = _mean_knn_dists(np.ascontiguousarray(good), k, grid.knn_cell_m(good, k))
+    good = np.ascontiguousarray(good)
+    if n < k + 1 or n <= BRUTE_FORCE_MAX_POINTS:
+        out[ok] = knn.mean_knn_dists_brute(good, k)
+    else:
+        r_k = float(grid.kth_radius_sample(good, k, CELL_SAMPLES))
+        out[ok] = knn.mean_knn_dists(good, k, knn.knn_cell_m(good, k, r_k))
     return out, ok
 
 
@@ -67,7 +51,9 @@ def sor_threshold(distances: Float32Array, valid: BoolArray, std_mul: float) -> 
     d = distances.astype(np.float64)
     sq = (distances * distances).astype(np.float64)  # PCL squares the float
     n = float(np.count_nonzero(valid))
-    s, ss = float(d.sum()), float(sq.sum())
+    # PCL accumulates in input order (a running double sum, which cumsum is; numpy's sum is pairwise)
+    s = float(np.cumsum(d)[-1]) if len(d) else 0.0
+    ss = float(np.cumsum(sq)[-1]) if len(sq) else 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
         mean = np.float64(s) / np.float64(n)
         var = (np.float64(ss) - np.float64(s) * np.float64(s) / np.float64(n)) / (np.float64(n) - 1.0)

@@ -3,15 +3,18 @@
 The grid is aligned to the world origin: ``min_b = floor(min_p / leaf)``, ``ijk = floor(p / leaf) − min_b`` computed in
 float32 with ``1/leaf`` as PCL does, linear index ``i + j·dx + k·dx·dy``; one centroid per occupied voxel, in ascending
 index order. With filter limits, the bounds and the points come from those passing the limits. Centroids are summed
-in float64 (PCL sums in float32 in an unspecified order; the difference is below 1e-7 m).
+in float64 (PCL sums in float32 in an unspecified order; the difference is below 1e-7 m). The indices are sorted by a
+stable radix sort in numba (one pass per 11 bits of the largest index).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from follow.frames import Float32Array
 from follow.perception.cloud import as_points, finite_mask
@@ -61,6 +64,91 @@ def voxel_indices(points: Float32Array, leaf_m: float, mask: np.ndarray) -> tupl
     return ijk[:, 0] + ijk[:, 1] * div_b[0] + ijk[:, 2] * (div_b[0] * div_b[1]), True
 
 
+@njit(cache=True, nogil=True)
+def _selected(pts, mask):  # type: ignore[no-untyped-def]
+    """Indices of the points with ``mask`` and three finite coordinates, and their float32 bounds."""
+    n = pts.shape[0]
+    sel = np.empty(n, np.int64)
+    lo = np.full(3, np.inf, np.float32)
+    hi = np.full(3, -np.inf, np.float32)
+    m = 0
+    for i in range(n):
+        x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
+        if mask[i] and math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
+            sel[m] = i
+            m += 1
+            lo[0] = min(lo[0], x)
+            lo[1] = min(lo[1], y)
+            lo[2] = min(lo[2], z)
+            hi[0] = max(hi[0], x)
+            hi[1] = max(hi[1], y)
+            hi[2] = max(hi[2], z)
+    return sel[:m], lo, hi
+
+
+@njit(cache=True, nogil=True)
+def _centroids(all_pts, sel, inv, min_b0, min_b1, min_b2, div0, div01):  # type: ignore[no-untyped-def]
+    """PCL's voxel index of every selected point (float32 ``floor(p · inv) − min_b``), a stable LSD radix sort of the
+    indices (11-bit digits), and the float64 centroid of each run of equal indices, in ascending index order."""
+    n = sel.shape[0]
+    pts = np.empty((n, 3), np.float32)
+    for i in range(n):
+        pts[i, 0] = all_pts[sel[i], 0]
+        pts[i, 1] = all_pts[sel[i], 1]
+        pts[i, 2] = all_pts[sel[i], 2]
+    keys = np.empty(n, np.int64)
+    top = 0
+    for i in range(n):
+        i0 = np.int64(math.floor(pts[i, 0] * inv)) - min_b0
+        i1 = np.int64(math.floor(pts[i, 1] * inv)) - min_b1
+        i2 = np.int64(math.floor(pts[i, 2] * inv)) - min_b2
+        keys[i] = i0 + i1 * div0 + i2 * div01
+        top = max(top, keys[i])
+    # stable LSD radix sort of (key, point) pairs, 11-bit digits, as many passes as the largest key needs
+    order = np.arange(n)
+    skeys = keys.copy()
+    tmp_o = np.empty(n, np.int64)
+    tmp_k = np.empty(n, np.int64)
+    count = np.empty(2049, np.int64)
+    shift = 0
+    while shift == 0 or (top >> shift) > 0:
+        count[:] = 0
+        for i in range(n):
+            count[((skeys[i] >> shift) & 0x7FF) + 1] += 1
+        for d in range(2048):
+            count[d + 1] += count[d]
+        for i in range(n):
+            d = (skeys[i] >> shift) & 0x7FF
+            tmp_o[count[d]] = order[i]
+            tmp_k[count[d]] = skeys[i]
+            count[d] += 1
+        order, tmp_o = tmp_o, order
+        skeys, tmp_k = tmp_k, skeys
+        shift += 11
+    out = np.empty((n, 3), np.float32)
+    m = 0
+    i = 0
+    while i < n:
+        key = skeys[i]
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        j = i
+        while j < n and skeys[j] == key:
+            q = order[j]
+            sx += pts[q, 0]
+            sy += pts[q, 1]
+            sz += pts[q, 2]
+            j += 1
+        c = j - i
+        out[m, 0] = sx / c
+        out[m, 1] = sy / c
+        out[m, 2] = sz / c
+        m += 1
+        i = j
+    return out[:m], m
+
+
 def voxel_grid(
     cloud: Float32Array,
     leaf_m: float,
@@ -83,14 +171,36 @@ def voxel_grid(
     if not leaf_m > 0:
         raise ValueError(f"leaf_m must be > 0, got {leaf_m}")
     pts = as_points(cloud)
-    mask = _limits_mask(pts, limits)
-    if not mask.any():
+    if min_points_per_voxel > 0:
+        mask = _limits_mask(pts, limits)
+        if not mask.any():
+            return np.empty((0, 3), np.float32)
+        idx, fits = voxel_indices(pts, leaf_m, mask)
+        return _voxel_grid_numpy(pts, mask, idx, min_points_per_voxel) if fits else _overflow(pts, leaf_m)
+    chosen = _limits_mask(pts, limits) if limits is not None else np.ones(len(pts), np.bool_)
+    sel, min_p, max_p = _selected(pts, chosen)
+    if len(sel) == 0:
         return np.empty((0, 3), np.float32)
-    idx, fits = voxel_indices(pts, leaf_m, mask)
-    if not fits:
-        log.warning("leaf size %g m is too small for this cloud: the int32 voxel index would overflow; "
-                    "returning the input unchanged, as PCL does", leaf_m)
-        return pts.copy()
+    inv = np.float32(1.0) / np.float32(leaf_m)
+    span = ((max_p - min_p) * inv).astype(np.int64) + 1
+    if int(span[0]) * int(span[1]) * int(span[2]) > _INT_MAX:
+        return _overflow(pts, leaf_m)
+    min_b = np.floor(min_p * inv).astype(np.int64)
+    max_b = np.floor(max_p * inv).astype(np.int64)
+    div_b = max_b - min_b + 1
+    centroids, _ = _centroids(pts, sel, inv, int(min_b[0]), int(min_b[1]), int(min_b[2]), int(div_b[0]),
+                              int(div_b[0] * div_b[1]))
+    return np.ascontiguousarray(centroids)
+
+
+def _overflow(pts: Float32Array, leaf_m: float) -> Float32Array:
+    log.warning("leaf size %g m is too small for this cloud: the int32 voxel index would overflow; "
+                "returning the input unchanged, as PCL does", leaf_m)
+    return pts.copy()
+
+
+def _voxel_grid_numpy(pts: Float32Array, mask: np.ndarray, idx: np.ndarray, min_points: int) -> Float32Array:
+    """The same in numpy, with PCL's minimum points per voxel."""
     sel = pts[mask].astype(np.float64)
     order = np.argsort(idx, kind="stable")
     sorted_idx = idx[order]
@@ -98,6 +208,4 @@ def voxel_grid(
     counts = np.diff(np.r_[starts, len(sorted_idx)])
     sums = np.add.reduceat(sel[order], starts, axis=0)
     centroids = (sums / counts[:, None]).astype(np.float32)
-    if min_points_per_voxel > 0:
-        centroids = centroids[counts >= min_points_per_voxel]
-    return np.ascontiguousarray(centroids)
+    return np.ascontiguousarray(centroids[counts >= min_points])

@@ -1,0 +1,220 @@
+"""Perception benchmark: the fast organized robust fingertip, the exact (PCL-rules) VG + SOR chain, open3d's equivalent
+chain, scipy's cKDTree SOR and (when installed) real PCL, on whole and cropped synthetic Kinect v2 frames, one core.
+
+Per chain: per-stage and total ms (median, p95) and the fingertip error against the synthetic ground truth (mm);
+ratios are between chains measured in this run. PCL is timed by ``pclbench`` (../shared/tools/pcl-oracle) on the same
+cropped and whole clouds when it is on PATH.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from follow.cameras.synthetic import render_frame
+from follow.frames import DepthFrame, depth_to_points
+from follow.perception import make_pipeline
+from follow.perception.cloud import crop_depth, raw_nearest
+from follow.perception.outliers import sor_threshold, statistical_outlier_mask
+from follow.perception.voxel import voxel_grid
+from follow.profile import CameraConfig, load_profile
+
+SCENARIOS = ("thesis-xyz", "lissajous", "steps", "still")
+TIMES_S = (1.0, 3.5, 6.0)
+REPEATS = 3
+LEAF_M, SOR_K, SOR_STD = 0.01, 25, 1.0
+CROP_M = (0.5, 1.85)
+Stat = dict[str, list[float]]
+
+
+def _one_core() -> None:
+    """Pin this process (and open3d's OpenMP) to one CPU, so every chain runs on one core."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+
+
+def _frames() -> list[DepthFrame]:
+    return [render_frame(CameraConfig(scenario=s, seed=3), t) for s in SCENARIOS for t in TIMES_S]  # type: ignore[arg-type]
+
+
+def _err_mm(p: np.ndarray | None, frame: DepthFrame) -> float:
+    if p is None or frame.true_tip_m is None:
+        return float("nan")
+    return float(np.linalg.norm(np.asarray(p) - frame.true_tip_m) * 1000.0)
+
+
+def _record(stats: Stat, stages: dict[str, float]) -> None:
+    for k, v in stages.items():
+        stats.setdefault(k, []).append(v)
+    stats.setdefault("total", []).append(sum(stages.values()))
+
+
+def _pipeline_chain(profile: str, overrides: list[str]) -> Callable[[DepthFrame], tuple[dict[str, float], Any]]:
+    cfg = load_profile(profile, overrides).perception
+    info = render_frame(CameraConfig(), 0.0).info
+    pipe = make_pipeline(cfg, info, time.perf_counter)
+
+    def run(frame: DepthFrame) -> tuple[dict[str, float], Any]:
+        det = pipe.process(frame)
+        return dict(det.stage_ms), det.point_m
+
+    return run
+
+
+def _cloud(frame: DepthFrame, crop: bool) -> np.ndarray:
+    pts = depth_to_points(frame.depth_m(), frame.info).reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    return crop_depth(pts, *CROP_M) if crop else pts
+
+
+def _open3d_chain(crop: bool) -> Callable[[DepthFrame], tuple[dict[str, float], Any]]:
+    import open3d as o3d
+
+    def run(frame: DepthFrame) -> tuple[dict[str, float], Any]:
+        t0 = time.perf_counter()
+        pts = _cloud(frame, crop)
+        cloud = o3d.t.geometry.PointCloud(o3d.core.Tensor(pts))  # type: ignore[call-overload]
+        t1 = time.perf_counter()
+        vox = cloud.voxel_down_sample(LEAF_M).point.positions.numpy()
+        t2 = time.perf_counter()
+        legacy = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(vox.astype(np.float64)))
+        _, kept = legacy.remove_statistical_outlier(nb_neighbors=SOR_K + 1, std_ratio=SOR_STD)
+        t3 = time.perf_counter()
+        p = raw_nearest(vox[np.asarray(kept)].astype(np.float32))
+        t4 = time.perf_counter()
+        return {"cloud": (t1 - t0) * 1e3, "voxel": (t2 - t1) * 1e3, "sor": (t3 - t2) * 1e3,
+                "nearest": (t4 - t3) * 1e3}, p
+
+    return run
+
+
+def _ckdtree_sor(crop: bool) -> Callable[[DepthFrame], tuple[dict[str, float], Any]]:
+    from scipy.spatial import cKDTree
+
+    def run(frame: DepthFrame) -> tuple[dict[str, float], Any]:
+        vox = voxel_grid(_cloud(frame, crop), LEAF_M)
+        t0 = time.perf_counter()
+        d, _ = cKDTree(vox).query(vox, SOR_K + 1, workers=1)
+        mean = (d[:, 1:].sum(axis=1) / SOR_K).astype(np.float32)
+        keep = mean <= sor_threshold(mean, np.ones(len(mean), bool), SOR_STD)
+        t1 = time.perf_counter()
+        return {"sor": (t1 - t0) * 1e3}, raw_nearest(vox[keep])
+
+    return run
+
+
+def _exact_stages(crop: bool) -> Callable[[DepthFrame], tuple[dict[str, float], Any]]:
+    def run(frame: DepthFrame) -> tuple[dict[str, float], Any]:
+        pts = _cloud(frame, crop)
+        t0 = time.perf_counter()
+        vox = voxel_grid(pts, LEAF_M)
+        t1 = time.perf_counter()
+        kept = vox[statistical_outlier_mask(vox, SOR_K, SOR_STD)]
+        t2 = time.perf_counter()
+        return {"voxel": (t1 - t0) * 1e3, "sor": (t2 - t1) * 1e3}, raw_nearest(kept)
+
+    return run
+
+
+def _measure(chain: Callable[[DepthFrame], tuple[dict[str, float], Any]], frames: list[DepthFrame],
+             repeats: int) -> tuple[Stat, list[float]]:
+    chain(frames[0])  # warm-up (numba cache load, open3d init)
+    stats: Stat = {}
+    errors: list[float] = []
+    for frame in frames:
+        for r in range(repeats):
+            stages, p = chain(frame)
+            _record(stats, stages)
+            if r == 0:
+                errors.append(_err_mm(p, frame))
+    return stats, errors
+
+
+def _pcl(frames: list[DepthFrame], crop: bool) -> dict[str, float] | None:
+    exe = shutil.which("pclbench")
+    if exe is None:
+        return None
+    vg, sor = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, frame in enumerate(frames[:: max(1, len(frames) // 4)]):
+            path = Path(tmp) / f"f{i}.xyz"
+            _cloud(frame, crop).astype("<f4").tofile(path)
+            out = subprocess.run([exe, str(path), "5", str(LEAF_M), str(SOR_K), str(SOR_STD)], capture_output=True,
+                                 text=True, check=True).stdout
+            words = out.split("median ms:")[1].split()
+            vg.append(float(words[words.index("vg") + 1]))
+            sor.append(float(words[words.index("sor") + 1]))
+    return {"voxel": float(np.median(vg)), "sor": float(np.median(sor)), "total": float(np.median(vg) + np.median(sor))}
+
+
+def _fmt(values: list[float] | None) -> str:
+    if not values:
+        return ""
+    return f"{np.median(values):.2f} / {np.percentile(values, 95):.2f}"
+
+
+def main() -> None:
+    """Run every chain on the same frames and print the tables."""
+    _one_core()
+    frames = _frames()
+    console = Console(width=170)
+    for crop in (True, False):
+        where = f"cropped to {CROP_M[0]}–{CROP_M[1]} m" if crop else "whole frame (no crop)"
+        crop_set = [] if crop else ["perception.crop.enabled=false"]
+        chains = {
+            "fast robust (organized)": _pipeline_chain("robust", crop_set),
+            "exact VG+SOR (vg_sor profile)": _pipeline_chain("vg_sor", crop_set),
+            "exact VG+SOR stages": _exact_stages(crop),
+            "open3d VG+SOR": _open3d_chain(crop),
+            "cKDTree SOR (scipy)": _ckdtree_sor(crop),
+        }
+        results = {}
+        for name, chain in chains.items():
+            repeats = 1 if name.startswith(("open3d", "cKDTree")) and not crop else REPEATS
+            results[name] = _measure(chain, frames, repeats)
+        pcl = _pcl(frames, crop)
+        stages = ["cloud", "crop", "voxel", "sor", "nearest", "total"]
+        table = Table(title=f"Perception, {where}: ms median / p95 per stage, {len(frames)} synthetic Kinect v2 frames "
+                            f"({', '.join(SCENARIOS)}), one core")
+        for col in ("chain", *stages, "tip error median / p95 mm"):
+            table.add_column(col, justify="right")
+        for name, (stats, errors) in results.items():
+            err = np.array(errors)
+            err_text = f"{np.nanmedian(err):.1f} / {np.nanpercentile(err, 95):.1f}" if np.isfinite(err).any() else "—"
+            table.add_row(name, *(_fmt(stats.get(s)) for s in stages), err_text)
+        if pcl is not None:
+            table.add_row("PCL 1.13 (pclbench)", "", "", f"{pcl['voxel']:.2f}", f"{pcl['sor']:.2f}", "",
+                          f"{pcl['total']:.2f}", "")
+        console.print(table)
+        ex = results["exact VG+SOR stages"][0]
+        ex_total = float(np.median(ex["total"]))
+        o3d_total = float(np.median(np.add(results["open3d VG+SOR"][0]["voxel"], results["open3d VG+SOR"][0]["sor"])))
+        fast_total = float(np.median(results["fast robust (organized)"][0]["total"]))
+        ratios = Table(title=f"Ratios ({where}, medians, this run)")
+        ratios.add_column("comparison")
+        ratios.add_column("×", justify="right")
+        ratios.add_row("exact VG+SOR vs open3d VG+SOR", f"{o3d_total / ex_total:.1f}")
+        kd_sor = float(np.median(results["cKDTree SOR (scipy)"][0]["sor"]))
+        ratios.add_row("exact SOR vs cKDTree SOR", f"{kd_sor / float(np.median(ex['sor'])):.1f}")
+        if pcl is not None:
+            ratios.add_row("exact VG+SOR vs PCL VG+SOR", f"{pcl['total'] / ex_total:.1f}")
+        else:
+            ratios.add_row("exact VG+SOR vs PCL VG+SOR", "PCL not installed")
+        vg_sor_total = float(np.median(results["exact VG+SOR (vg_sor profile)"][0]["total"]))
+        ratios.add_row("fast robust fingertip vs vg_sor profile (whole chain)", f"{vg_sor_total / fast_total:.0f}")
+        console.print(ratios)
+
+
+if __name__ == "__main__":
+    main()

@@ -13,8 +13,14 @@ Each control cycle :meth:`SafetyEnvelope.filter` turns the planner's setpoint in
    when moving toward the singularity);
 4. the change of joint velocity is limited to the acceleration limit, and no joint moves toward its hard limit faster
    than a stop at that limit allows (so a halt never runs into a joint limit);
-5. last, a command whose TCP would leave the workspace box itself is refused: the arm brakes at the acceleration
-   limit instead, or, when even that would leave the box, the previous command is held.
+5. the TCP brakes before the faces of the workspace box: the command is kept only when the whole stop that could
+   follow it (a halt at the acceleration limit, every joint slowing in proportion) provably keeps the TCP inside the
+   box — its path bounded through the Jacobian plus a curvature bound from the arm's levers
+   (:func:`tcp_path_deviation_bound_m`); otherwise it is blended toward braking, at most all the way to the stop
+   already certified the cycle before ("workspace_brake");
+6. last, a command whose TCP would leave the workspace box itself is refused: the arm brakes at the acceleration
+   limit instead, or, when even that would leave the box, the previous command is held (step 5 leaves this to the
+   rare cases a hard joint limit bends the stop).
 
 Events are reported on their rising edge (the first cycle a kind becomes active), and counted per kind in
 :attr:`SafetyEnvelope.counts`; an event's detail text is only built on that rising edge, and the forward kinematics,
@@ -43,6 +49,7 @@ EVENT_KINDS = (
     "workspace",
     "workspace_unreachable",
     "workspace_hold",
+    "workspace_brake",
     "joint_velocity_clamped",
     "joint_accel_clamped",
     "tcp_speed_clamped",
@@ -55,6 +62,8 @@ Detail = Callable[[], str]
 """Builds an event's detail text; called only on the event's rising edge."""
 
 _CACHE_SIZE = 4  # configurations whose FK / Jacobian are kept (setpoint, command, probe)
+_BOX_SLACK_M = 1e-12  # what the box-braking bound keeps in hand for floating point, m
+_BLEND_STEPS = 16  # bisection steps of the braking blend (resolution 2⁻¹⁶ of the velocity change)
 
 
 @dataclass
@@ -136,16 +145,131 @@ def _brake_before(v: FloatArray, q: FloatArray, lo: FloatArray, hi: FloatArray, 
     return out, capped
 
 
+@numba.njit(cache=True)
+def _path_bound(dq: FloatArray, lever: FloatArray) -> float:  # pragma: no cover
+    """``M`` of :func:`tcp_path_deviation_bound_m`: Σ_j Σ_k |Δq_j| |Δq_k| R_max(j,k), m."""
+    total = 0.0
+    before = 0.0
+    for k in range(dq.shape[0]):
+        d = abs(dq[k])
+        total += lever[k] * d * (d + 2.0 * before)
+        before += d
+    return total
+
+
+@numba.njit(cache=True)
+def _levers_along(J: FloatArray, lever: FloatArray, dq: FloatArray) -> FloatArray:  # pragma: no cover
+    """Bounds (m) on each axis's distance to the flange along ``q + s·dq``, s ∈ [0, 1], from the Jacobian at ``q``:
+    ``|J_lin[:, k]|`` is that distance at ``q``, and only the later joints change it, by at most their lever times
+    their travel; never above the configuration-free ``lever``."""
+    n = dq.shape[0]
+    out = np.empty(n)
+    after = 0.0
+    for k in range(n - 1, -1, -1):
+        rho = math.sqrt(J[0, k] * J[0, k] + J[1, k] * J[1, k] + J[2, k] * J[2, k])
+        out[k] = min(lever[k], rho + after)
+        after += lever[k] * abs(dq[k])
+    return out
+
+
+@numba.njit(cache=True)
+def _stop_fits_box(v: FloatArray, p0: FloatArray, J: FloatArray, lo: FloatArray, hi: FloatArray, lever: FloatArray,
+                   a: float, dt: float) -> bool:  # pragma: no cover
+    """Whether commanding ``v`` (rad/s) for one cycle from a configuration with TCP ``p0`` (m) and Jacobian ``J``,
+    then stopping at the acceleration limit ``a`` with every joint slowing in proportion, provably keeps the TCP in
+    the box ``lo`` … ``hi`` (m).
+
+    That motion stays on the joint-space segment ``q + s·Δ``, s ∈ [0, 1], ``Δ = v·(dt + max|v| / (2a))`` (a discrete
+    proportional stop runs at most ``max|v|/(2a)`` times its first velocity); along it the TCP is at most
+    ``s·(J Δ) + ½ s² M`` from ``p0`` along any axis, so the end (s = 1) bounds the whole path.
+    """
+    peak = 0.0
+    for k in range(v.shape[0]):
+        peak = max(peak, abs(v[k]))
+    if peak == 0.0:
+        return True
+    c = dt + 0.5 * peak / a
+    dq = v * c
+    bend = 0.5 * _path_bound(dq, _levers_along(J, lever, dq)) + _BOX_SLACK_M
+    for i in range(3):
+        lin = 0.0
+        for k in range(v.shape[0]):
+            lin += J[i, k] * dq[k]
+        if lin + bend > hi[i] - p0[i] or bend - lin > p0[i] - lo[i]:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _brake_before_box(v: FloatArray, v_prev: FloatArray, q: FloatArray, p0: FloatArray, J: FloatArray,
+                      lo: FloatArray, hi: FloatArray, q_lo: FloatArray, q_hi: FloatArray, lever: FloatArray,
+                      a: float, dt: float) -> tuple[FloatArray, bool]:  # pragma: no cover
+    """``v`` (rad/s), or, when its stop could leave the box (see :func:`_stop_fits_box`), the largest blend
+    ``v_stop + λ (v − v_stop)`` whose stop provably fits, where ``v_stop`` is the braking step from ``v_prev``
+    (proportional at the acceleration limit, capped before the joint limits): λ = 0 when none fits — that step
+    continues the stop certified the cycle before, on the same joint-space segment.
+
+    Both ends are within ``a·dt`` of ``v_prev`` (and within the joint braking caps), so every blend is too.
+    """
+    if _stop_fits_box(v, p0, J, lo, hi, lever, a, dt):
+        return v, False
+    peak = 0.0
+    for k in range(v_prev.shape[0]):
+        peak = max(peak, abs(v_prev[k]))
+    v_stop = v_prev * (1.0 - min(1.0, a * dt / peak)) if peak > 0.0 else np.zeros_like(v_prev)
+    v_stop, _ = _brake_before(v_stop, q, q_lo, q_hi, a, dt)
+    if not _stop_fits_box(v_stop, p0, J, lo, hi, lever, a, dt):
+        return v_stop, True
+    lam_ok = 0.0
+    lam_bad = 1.0
+    for _ in range(_BLEND_STEPS):
+        lam = 0.5 * (lam_ok + lam_bad)
+        if _stop_fits_box(v_stop + lam * (v - v_stop), p0, J, lo, hi, lever, a, dt):
+            lam_ok = lam
+        else:
+            lam_bad = lam
+    return v_stop + lam_ok * (v - v_stop), True
+
+
+def joint_levers_m(model: URModel) -> FloatArray:
+    """For each joint, a bound (m) on the distance from its axis to the flange in any configuration:
+    ``|a_j| + Σ_{i>j} (|a_i| + |d_i|)`` (standard DH: ``d_j`` runs along joint j's own axis)."""
+    a = np.abs(np.asarray(model.a_m, dtype=np.float64))
+    d = np.abs(np.asarray(model.d_m, dtype=np.float64))
+    after = np.concatenate([np.cumsum((a + d)[::-1])[::-1][1:], [0.0]])
+    levers: FloatArray = a + after
+    return levers
+
+
+def tcp_path_deviation_bound_m(levers_m: FloatArray, dq_rad: FloatArray, jacobian: FloatArray | None = None) -> float:
+    """``M`` (m) such that the flange along the joint-space segment ``q + s·dq_rad`` (s ∈ [0, 1]) is within
+    ``½ s² M`` of its first-order prediction ``p(q) + s·J(q)·dq_rad``: for any ``q`` when ``jacobian`` is None,
+    else for the ``q`` whose Jacobian (6, 6) it is (a tighter bound).
+
+    The second derivative of the flange position along the segment is Σ_j Σ_k dq_j dq_k ∂²p/∂q_j∂q_k, and
+    ``∂²p/∂q_j∂q_k = ω_j × (ω_k × r_k)`` (j ≤ k, r_k from axis k to the flange) is at most the later joint's
+    distance ρ to the flange: ``M = Σ_j Σ_k |dq_j| |dq_k| · ρ_max(j, k)``, with ρ bounded by ``levers_m`` or, given
+    the Jacobian, by its value there plus what the later joints' travel can add.
+    """
+    dq = np.asarray(dq_rad, dtype=np.float64)
+    lever = np.asarray(levers_m, dtype=np.float64)
+    if jacobian is not None:
+        lever = _levers_along(np.asarray(jacobian, dtype=np.float64), lever, dq)
+    return float(_path_bound(dq, lever))
+
+
 _compiled = [False]
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the envelope's kernel now, so that no JIT time lands in a control cycle;
+    """Compile (or load from numba's cache) the envelope's kernels now, so that no JIT time lands in a control cycle;
     every :class:`SafetyEnvelope` calls it when it is built."""
     if not _compiled[0]:
         z = np.zeros(6)
         _velocity_toward(z, z, True, z, np.ones(6), 1.0, 0.002)
         _brake_before(z, z, -np.ones(6), np.ones(6), 1.0, 0.002)
+        _brake_before_box(np.ones(6), z, z, np.zeros(3), np.zeros((6, 6)), -np.ones(3), np.ones(3), -np.ones(6),
+                          np.ones(6), np.ones(6), 1.0, 0.002)
         _compiled[0] = True
 
 
@@ -207,6 +331,7 @@ class SafetyEnvelope:
         shrink = np.minimum(config.workspace_margin_m, (self.box_hi_m - self.box_lo_m) / 4)
         self.inner_lo_m = self.box_lo_m + shrink
         self.inner_hi_m = self.box_hi_m - shrink
+        self.levers_m = joint_levers_m(model)
         self.counts: dict[str, int] = dict.fromkeys(EVENT_KINDS, 0)
         self._active: set[str] = set()
         self._q = np.zeros(6)
@@ -341,6 +466,7 @@ class SafetyEnvelope:
                 self._event("joint_accel_clamped", lambda: f"joint acceleration {ratio:.2f}× the limit scaled down",
                             t_s, fired, now)
         v_new = self._brake_before_limits(self._v + dv, t_s, fired, now)
+        v_new = self._brake_before_box(v_new, t_s, fired, now)
         q_new = self._q + v_new * dt
         # the joint limits themselves are hard (braking above keeps the arm off them; this is the last resort)
         if (q_new < self.q_lo_hard).any() or (q_new > self.q_hi_hard).any():
@@ -375,6 +501,21 @@ class SafetyEnvelope:
         v, capped = _brake_before(v_rad_s, self._q, self.q_lo_hard, self.q_hi_hard, float(self.a_max_rad_s2), self.dt_s)
         if capped:
             self._event("joint_position_clamped", lambda: "braking before a hard joint limit", t_s, fired, now)
+        return v
+
+    def _brake_before_box(self, v_rad_s: FloatArray, t_s: float, fired: list[SafetyEvent],
+                          now: set[str]) -> FloatArray:
+        """``v_rad_s``, slowed where needed so that a stop at the acceleration limit after this command keeps the TCP
+        inside the workspace box (step 5 of the module docstring; see :func:`_brake_before_box`)."""
+        q = self._q
+        key = q.tobytes()
+        hit = self._jac_cache.get(key)
+        J = hit[0] if hit is not None else self.model.jacobian(q)
+        v, braked = _brake_before_box(v_rad_s, self._v, q, self._fk(q)[:3, 3], J, self.box_lo_m, self.box_hi_m,
+                                      self.q_lo_hard, self.q_hi_hard, self.levers_m, float(self.a_max_rad_s2),
+                                      self.dt_s)
+        if braked:
+            self._event("workspace_brake", lambda: "braking before a face of the workspace box", t_s, fired, now)
         return v
 
     def _clamp_target(self, q_set: FloatArray, t_s: float, fired: list[SafetyEvent],

@@ -29,7 +29,7 @@ from follow.perception import Detection
 from follow.profile import CameraConfig, Profile, profile_from_dict
 from follow.robots.sim import SimRobot
 from follow.safety import SafetyEnvelope
-from tests.reliability.envelope_check import Promises, box_over_accel_count, first_moving_after, violations
+from tests.reliability.envelope_check import Promises, first_moving_after, violations
 from tests.reliability.fuzz import fuzz_settings
 
 INFO = CameraInfo.kinect2_sd()
@@ -270,14 +270,11 @@ class Driver:
 def assert_safe(session: Session) -> None:
     """Every command inside the envelope, and at rest within the stale time plus a full stop after the last target.
 
-    Where the envelope held the arm at the workspace box with more than the acceleration limit (it keeps the box
-    first; see ``test_the_box_is_kept_within_the_acceleration_limit``), the case is counted as an event
-    (``box kept over the acceleration limit``) and not failed here.
+    Nothing is excused: a hold at the workspace box above the acceleration limit is a violation (the envelope brakes
+    before the box faces; see ``test_the_box_is_kept_within_the_acceleration_limit``).
     """
-    bad = violations(session.promises, session.q_sent, session.held)
-    assert not bad, bad
-    if currently_in_test_context() and box_over_accel_count(session.promises, session.q_sent, session.held):
-        event("box kept over the acceleration limit")
+    bad = violations(session.promises, session.q_sent)
+    assert not bad, (bad, f"workspace holds at commands {sorted(session.held)}" if session.held else "")
     p = session.promises
     start = session.last_target_t_s if session.last_target_t_s is not None else -math.inf
     deadline = start + session.stale_s + (p.stop_cycles + 1) * p.dt_s
@@ -362,12 +359,9 @@ def test_the_checker_catches_commands_that_bypass_the_envelope() -> None:
     assert not violations(Promises.of(profile), np.array([drv.q_sent[0]] * 5))
 
 
-@pytest.mark.xfail(strict=True, reason="follow/safety.py SafetyEnvelope.filter: with workspace_margin_m 0 the TCP "
-                   "reaches the box face at speed (a joint-space approach to a target on the face bulges out, and a "
-                   "halt coasts on); the envelope then holds the arm (workspace_hold), a velocity jump far above the "
-                   "acceleration limit. Needs a Cartesian braking cap toward the box faces.")
 def test_the_box_is_kept_within_the_acceleration_limit() -> None:
-    """The shrunk case the property test found: two targets, then nothing; the box's top is 3 cm above the start."""
+    """The shrunk case the property test found: two targets, then nothing; the box's top is 6 cm above the start,
+    and without braking before the face the halt (at 2 rad/s, 16 mm below it) coasts into it and is held."""
     profile = profile_from_dict({
         "planner": {"type": "cartesian", "eef_step_m": 0.0625, "jump_threshold": 0.0, "max_jerk_rad_s3": 10.0,
                     "waypoint_tolerance_rad": 1.0, "accel_margin": 1.0},
@@ -390,6 +384,10 @@ def test_the_box_is_kept_within_the_acceleration_limit() -> None:
     script.next = None
     session = drv.finish(frames_after=False)
     assert violations(session.promises, session.q_sent) == []
+    assert drv.core.envelope.counts["workspace_hold"] == 0
+    assert drv.core.envelope.counts["workspace_brake"] > 0
+    tcp_z = [session.promises.model.fk(q)[2, 3] for q in session.q_sent]
+    assert max(tcp_z) > session.promises.box_hi_m[2] - 0.01  # it did get close to the face
 
 
 def test_a_start_outside_the_workspace_box_is_refused_before_any_command() -> None:

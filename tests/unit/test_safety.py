@@ -13,7 +13,7 @@ from follow.errors import SafetyError
 from follow.kinematics import UR5
 from follow.planning import make_planner
 from follow.profile import PlannerConfig, RobotConfig, SafetyConfig
-from follow.safety import SafetyEnvelope, condition_number, joint_speed_limits
+from follow.safety import SafetyEnvelope, condition_number, joint_levers_m, joint_speed_limits, tcp_path_deviation_bound_m
 
 ROBOT = RobotConfig()
 SAFETY = SafetyConfig()
@@ -128,6 +128,76 @@ def test_workspace_box_clamps_the_setpoint_tcp() -> None:
     assert z.min() >= 0.40 - 1e-9
     assert z[-1] == pytest.approx(0.40 + cfg.workspace_margin_m, abs=1e-6)
     assert env.counts["workspace"] > 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(q=st.lists(st.floats(-math.pi, math.pi), min_size=6, max_size=6),
+       dq=st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6))
+def test_the_path_bound_bounds_the_flange_path_along_a_joint_segment(q: list[float], dq: list[float]) -> None:
+    qa, dqa = np.array(q), np.array(dq)
+    levers = joint_levers_m(UR5)
+    J = UR5.jacobian(qa)
+    bound_any = tcp_path_deviation_bound_m(levers, dqa)
+    bound_here = tcp_path_deviation_bound_m(levers, dqa, J)
+    assert bound_here <= bound_any + 1e-15
+    lever_sum = sum(abs(x) for x in UR5.a_m) + sum(abs(x) for x in UR5.d_m)
+    assert bound_any <= lever_sum * float(np.abs(dqa).sum()) ** 2 + 1e-15  # never looser than the plain lever bound
+    p0 = UR5.fk(qa)[:3, 3]
+    lin = J[:3] @ dqa
+    for s in np.linspace(0.0, 1.0, 21):
+        dev = float(np.linalg.norm(UR5.fk(qa + s * dqa)[:3, 3] - p0 - s * lin))
+        assert dev <= 0.5 * s * s * bound_here + 1e-12
+
+
+def test_joint_levers_bound_each_axis_distance_to_the_flange() -> None:
+    levers = joint_levers_m(UR5)
+    assert levers[5] == 0.0  # the last joint turns the flange about its own origin
+    assert levers[0] == pytest.approx(0.425 + 0.39225 + 0.10915 + 0.09465 + 0.0823, abs=1e-4)
+    rng = np.random.default_rng(3)
+    for q in rng.uniform(-math.pi, math.pi, (200, 6)):
+        rho = np.linalg.norm(UR5.jacobian(q)[:3], axis=0)  # |ω_k × r_k|: axis k's distance to the flange
+        assert np.all(rho <= levers + 1e-12)
+
+
+def _box_face_run(halt_after: int | None) -> tuple[SafetyEnvelope, np.ndarray, np.ndarray]:
+    """A fast arm (2 rad/s, 8 rad/s²) driven at a goal 30 cm above a box top 5 cm above its start (margin 0)."""
+    robot = RobotConfig(max_joint_speed_rad_s=2.0, max_joint_accel_rad_s2=8.0)
+    p0 = UR5.fk(Q0)[:3, 3]
+    cfg = SafetyConfig(workspace_min_m=tuple(p0 - 0.5), workspace_max_m=tuple(p0 + np.array([0.4, 0.4, 0.05])),
+                       workspace_margin_m=0.0, joint_limit_margin_rad=0.0, joint_velocity_fraction=1.0,
+                       joint_accel_fraction=1.0, max_tcp_speed_m_s=1.0)
+    env = SafetyEnvelope(cfg, robot, UR5)
+    env.reset(Q0, 0.0)
+    T = T0.copy()
+    T[:3, 3] = p0 + np.array([0.25, -0.1, 0.3])
+    q_goal = UR5.ik_nearest(T, Q0)
+    assert q_goal is not None
+    cmds = [Q0]
+    dt = robot.control_period_s
+    for k in range(1, 1500):
+        fresh = k if halt_after is None else min(k, halt_after)
+        cmds.append(env.filter(q_goal, k * dt, fresh * dt).q_command_rad)
+    c = np.array(cmds)
+    a = np.diff(np.vstack([c[:1], c]), n=2, axis=0) / dt**2
+    tcp = np.array([UR5.fk(q)[:3, 3] for q in c])
+    assert np.all(tcp <= np.array(cfg.workspace_max_m) + 1e-9)
+    assert np.all(np.abs(a) <= robot.max_joint_accel_rad_s2 * (1 + 1e-6) + 1e-9)
+    return env, c, tcp
+
+
+def test_a_fast_approach_brakes_before_the_box_face_instead_of_holding() -> None:
+    env, _, tcp = _box_face_run(None)
+    assert env.counts["workspace_hold"] == 0
+    assert env.counts["workspace_brake"] > 0
+    assert tcp[-1, 2] == pytest.approx(UR5.fk(Q0)[2, 3] + 0.05, abs=1e-3)  # it got to the face
+
+
+def test_a_halt_at_speed_stops_inside_the_box_within_the_acceleration_limit() -> None:
+    env, cmds, tcp = _box_face_run(60)
+    assert env.counts["workspace_hold"] == 0
+    assert env.counts["workspace_brake"] > 0
+    assert np.all(cmds[-1] == cmds[-2])  # at rest
+    assert tcp[:, 2].max() > UR5.fk(Q0)[2, 3] + 0.03  # it was heading for the face
 
 
 def test_singularity_slows_then_halts_approaching_the_elbow_singularity() -> None:

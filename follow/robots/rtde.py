@@ -138,6 +138,7 @@ class RtdeRobot:
         self._watchdog_armed = False
         self._closed = False
         self._stopped = False
+        self._link_lost = False
         self._deadline_s: float | None = None
         self._last_ts: float | None = None
         self._last_fresh_host_s = time.monotonic()
@@ -198,6 +199,13 @@ class RtdeRobot:
         if self._closed or self._stopped:
             return
         self._stopped = True
+        if self._link_lost:
+            # any call into ur_rtde while it reconnects on its own can crash the client (SIGSEGV, seen under load):
+            # leave the stop to the controller — the watchdog armed with the first setpoint stops the program when
+            # the link stays down; a script that ur_rtde re-uploads holds its last target, at rest
+            log.info("robot %s: the connection is lost, no stop can be sent; the controller's watchdog "
+                        "(%.0f Hz) stops the program", self.host, self.config.rtde_watchdog_hz)
+            return
         self.stop_sent_s = time.monotonic()
         try:
             ok_servo = self._ctrl.servoStop(self.config.rtde_servo_stop_accel_m_s2)
@@ -215,6 +223,10 @@ class RtdeRobot:
         if self._closed:
             return
         self._closed = True
+        if self._link_lost:  # no call into ur_rtde while it may be reconnecting (see stop()); just let go of it
+            _retire(self._ctrl)
+            _retire(self._recv)
+            return
         with contextlib.suppress(RuntimeError):
             if self._ctrl.isConnected():
                 self._ctrl.stopScript()
@@ -299,6 +311,7 @@ class RtdeRobot:
         """Raise on a safety stop, a stopped program, a lost connection or a silent data stream."""
         host = self.host
         if not s.extra.get("connected", 1.0):
+            self._link_lost = True
             raise DeviceError(f"lost the RTDE connection to the robot at {host}",
                               "check the cable and the controller; the controller's watchdog stops the program")
         bits = int(s.extra.get("safety_status_bits", 1))

@@ -178,6 +178,15 @@ def test_fault_while_servoing_is_detected_and_stops(fake: FakeUR, kind: str, err
     finally:
         robot.stop()
         robot.close()
+    if kind == "drop":  # nothing is sent over a lost link (calls during ur_rtde's reconnect can crash it)
+        assert robot.stop_sent_s is None
+        deadline = time.monotonic() + 2.0  # the controller brings the arm to rest: its watchdog stops the program,
+        st = fake.state()  # or the script ur_rtde re-uploaded settles on the last setpoint it re-sent
+        while st["mode"] not in ("halt", "stop") and max(abs(v) for v in st["qd_rad_s"]) >= 1e-3:
+            assert time.monotonic() < deadline, st
+            time.sleep(0.05)
+            st = fake.state()
+        return
     assert robot.stop_sent_s is not None and robot.stop_sent_s - t_seen < 0.002  # stop sent within one period
     assert robot.state().safety_mode >= 1
     limit_s = 0.05 + 0.05 if kind == "stall" else 0.25
@@ -185,7 +194,7 @@ def test_fault_while_servoing_is_detected_and_stops(fake: FakeUR, kind: str, err
     st = fake.state()
     if kind in ("protective_stop", "estop", "stop_program"):
         assert st["mode"] in ("halt", "stop")  # the controller brought the arm to rest
-    if kind in ("drop", "stall"):
+    if kind == "stall":
         assert "servoStop" in fake.commands()  # the program still ran: the stop reached it
 
 

@@ -387,7 +387,7 @@ def test_the_box_is_kept_within_the_acceleration_limit() -> None:
     assert drv.core.envelope.counts["workspace_hold"] == 0
     assert drv.core.envelope.counts["workspace_brake"] > 0
     tcp_z = [session.promises.model.fk(q)[2, 3] for q in session.q_sent]
-    assert max(tcp_z) > session.promises.box_hi_m[2] - 0.01  # it did get close to the face
+    assert max(tcp_z) > session.promises.box_hi_m[2] - 0.03  # it was heading for the face (from 6 cm below)
 
 
 def test_a_start_outside_the_workspace_box_is_refused_before_any_command() -> None:

@@ -1,4 +1,5 @@
-"""Reader fuzzing (issue 7, part 2): damaged recordings never make a command print a traceback or hang.
+"""Reader fuzzing (issue 7, part 2): damaged recordings never make replay, import, evaluate, filter or view print a
+traceback or hang.
 
 The corpus is made here from a real recording: truncated at many offsets, bit-flipped, zero-length, a channel whose
 schema lies about its messages, a wrong depth encoding, a wrong image size; plus the MCAP conformance files from
@@ -138,6 +139,11 @@ def test_damaged_recordings_never_traceback(source: Path, tmp_path: Path) -> Non
         assert_clean(code, err, f"import {bad.name}")
         code, _, err = invoke("evaluate", str(ref), str(bad), "--json")
         assert_clean(code, err, f"evaluate {ref.name} {bad.name}")
+        if i % 3 == 0:  # filter and view decode a single frame: a third of the corpus covers every kind of damage
+            code, _, err = invoke("filter", str(bad), "--frame", "0", "-o", str(tmp_path / f"f_{i}.pcd"), "--json")
+            assert_clean(code, err, f"filter {bad.name}")
+            code, _, err = invoke("view", str(bad), "--frame", "0", "-o", str(tmp_path / f"v_{i}.png"))
+            assert_clean(code, err, f"view {bad.name}")
     # the undamaged prefix of long truncations still replays; the first bytes alone do not
     assert counts["replay_ok"] >= 10 and counts["replay_refused"] >= 5, counts
 

@@ -27,6 +27,8 @@ def import_cmd(
                                                                           "SR305: 0.000125).")] = None,
     rate: Annotated[float | None, typer.Option("--rate", help="Frame rate of an image sequence, Hz (default: stamps "
                                                               "from the list file or names, else 30).")] = None,
+    depth_encoding: Annotated[str, typer.Option("--depth-encoding", help="Image files: plain counts, or sun (SUN RGB-D's "
+                                                                       "bit-rotated PNGs).")] = "plain",
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
@@ -34,7 +36,8 @@ def import_cmd(
     from follow.importers import ImportOptions, Intrinsics, import_source
 
     options = ImportOptions(depth_topic=depth_topic, info_topic=info_topic, intrinsics_file=intrinsics, rate_hz=rate,
-                            intrinsics=Intrinsics(fx=fx, fy=fy, cx=cx, cy=cy, depth_unit_m=depth_unit))
+                            intrinsics=Intrinsics(fx=fx, fy=fy, cx=cx, cy=cy, depth_unit_m=depth_unit),
+                            depth_encoding=depth_encoding)
     with progress_bar("importing", not as_json) as update:
         summary = import_source(src, output, options, force=force, progress=update)
     if as_json:

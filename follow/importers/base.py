@@ -22,6 +22,8 @@ class ImportOptions:
         rate_hz: frame rate of an image sequence without time stamps (Hz).
         depth_topic_name, info_topic_name: the topics written (iai_kinect2 names by default).
         frame_id: optical frame name for sources that have none.
+        depth_encoding: how image files store depth: ``plain`` counts, or ``sun`` (SUN RGB-D's PNGs, whose 16 bits
+            are rotated: millimetres = (d >> 3) | (d << 13)).
     """
 
     depth_topic: str | None = None
@@ -32,6 +34,7 @@ class ImportOptions:
     depth_topic_name: str = "/kinect2/sd/image_depth_rect"
     info_topic_name: str = "/kinect2/sd/camera_info"
     frame_id: str = "camera_depth_optical_frame"
+    depth_encoding: str = "plain"
 
 
 class DepthSource(Protocol):

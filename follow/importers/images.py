@@ -68,6 +68,12 @@ def read_depth_image(path: Path) -> NDArray[np.uint16] | NDArray[np.float32]:
     return counts
 
 
+def unrotate_sun_depth(depth: NDArray[np.uint16]) -> NDArray[np.uint16]:
+    """SUN RGB-D's bit-rotated 16-bit depth → millimetres: ``(d >> 3) | (d << 13)`` in 16 bits."""
+    d = depth.astype(np.uint16)
+    return np.asarray((d >> np.uint16(3)) | (d << np.uint16(13)), dtype=np.uint16)
+
+
 def _stamp_from_name(path: Path) -> float | None:
     """Seconds from a file name: a PCL grabber date-time (UTC) or a decimal Unix time; None otherwise."""
     m = _GRABBER_STAMP.search(path.name)
@@ -153,6 +159,10 @@ class ImageSequence:
 
     def __init__(self, src: Path, options: ImportOptions) -> None:
         self.src = src
+        if options.depth_encoding not in ("plain", "sun"):
+            raise ConfigError(f"--depth-encoding {options.depth_encoding!r} is unknown",
+                              "use plain (counts) or sun (SUN RGB-D's bit-rotated PNGs)")
+        self._sun_rotated = options.depth_encoding == "sun"
         entries, found = sequence_entries(src)
         missing = [p for _, p in entries if not p.is_file()]
         if missing:
@@ -211,6 +221,8 @@ class ImageSequence:
         """Frames in time order; an image of another size than the first is skipped and counted."""
         for index, (stamp, path) in enumerate(self._entries):
             depth = read_depth_image(path)
+            if self._sun_rotated and depth.dtype == np.uint16:
+                depth = unrotate_sun_depth(depth)
             if depth.shape != (self._info.height, self._info.width):
                 self.skipped += 1
                 log.warning("%s: skipping %s (%d×%d, the sequence is %d×%d)", self.src, path.name, depth.shape[1],

@@ -129,3 +129,22 @@ def test_other_real_depth_files_import_or_refuse_cleanly(tmp_path: Path) -> None
         assert "Traceback" not in proc.stderr and "internal error" not in proc.stderr
         if code:
             assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+
+
+def test_sun_rgbd_bit_rotated_depth_imports_as_millimetres(tmp_path: Path) -> None:
+    from follow.importers.images import read_depth_image, unrotate_sun_depth
+    from follow.recording import open_recording
+
+    sun = shared_data("rgbd", "open3d_testdata", "RGBD", "other_formats", "SUN_depth.png")
+    raw = read_depth_image(sun)
+    assert raw.dtype == np.uint16
+    mm = unrotate_sun_depth(raw)
+    valid = mm[mm > 0]
+    assert 500 < float(np.median(valid)) < 6000  # an indoor scene in millimetres
+    assert not 500 < float(np.median(raw[raw > 0])) < 6000  # the rotated bits are not millimetres
+    out = tmp_path / "sun.mcap"
+    proc = run_follow("import", str(sun), "-o", str(out), "--fx", "520", "--cx", "320", "--cy", "240",
+                      "--depth-encoding", "sun")
+    assert proc.returncode == 0, proc.stderr
+    (frame,) = open_recording(out).frames()
+    assert np.array_equal(frame.depth, mm)

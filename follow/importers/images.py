@@ -68,7 +68,7 @@ def read_depth_image(path: Path) -> NDArray[np.uint16] | NDArray[np.float32]:
     return counts
 
 
-def unrotate_sun_depth(depth: NDArray[np.uint16]) -> NDArray[np.uint16]:
+def unrotate_sun_depth(depth: NDArray[np.uint16] | NDArray[np.float32]) -> NDArray[np.uint16]:
     """SUN RGB-D's bit-rotated 16-bit depth → millimetres: ``(d >> 3) | (d << 13)`` in 16 bits."""
     d = depth.astype(np.uint16)
     return np.asarray((d >> np.uint16(3)) | (d << np.uint16(13)), dtype=np.uint16)

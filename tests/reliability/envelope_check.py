@@ -66,15 +66,9 @@ class Promises:
         return math.ceil(float(np.max(self.v_max_rad_s)) / (self.a_max_rad_s2 * self.dt_s)) + 1
 
 
-def violations(promises: Promises, q_rad: np.ndarray, box_over_accel: set[int] | None = None) -> list[str]:
-    """Every broken promise in the command stream ``q_rad`` (N, 6), which starts at rest at ``q_rad[0]``.
-
-    ``box_over_accel``: indices of commands at which the envelope reported holding the arm at the workspace box
-    (``workspace_hold``): an acceleration above the limit there is the envelope keeping the box over the acceleration
-    limit, and is reported by :func:`box_over_accel_count` instead.
-    """
+def violations(promises: Promises, q_rad: np.ndarray) -> list[str]:
+    """Every broken promise in the command stream ``q_rad`` (N, 6), which starts at rest at ``q_rad[0]``."""
     p = promises
-    excused = box_over_accel or set()
     q = np.asarray(q_rad, dtype=np.float64)
     out: list[str] = []
     if not np.all(np.isfinite(q)):
@@ -92,8 +86,6 @@ def violations(promises: Promises, q_rad: np.ndarray, box_over_accel: set[int] |
         out.append(f"joint {j + 1} speed {v[i, j]:.6f} rad/s > {p.v_max_rad_s[j]:.6f} at command {i + 1}")
     a = _accel(p, v)
     over_a = np.abs(a) > p.a_max_rad_s2 * (1 + REL_TOL) + ABS_TOL / p.dt_s
-    rows = [k - 1 for k in excused if 1 <= k <= len(over_a)]
-    over_a[rows] = False
     if over_a.any():
         i, j = np.argwhere(over_a)[0]
         out.append(f"joint {j + 1} acceleration {a[i, j]:.4f} rad/s² > {p.a_max_rad_s2:.4f} at command {i + 1}")
@@ -124,16 +116,3 @@ def first_moving_after(q_rad: np.ndarray, t_s: np.ndarray, deadline_s: float) ->
 def _accel(p: Promises, v: np.ndarray) -> np.ndarray:
     v_prev = np.vstack([np.zeros((1, 6)), v[:-1]])
     return np.asarray((v - v_prev) / p.dt_s)
-
-
-def _over_accel(p: Promises, a: np.ndarray) -> np.ndarray:
-    return np.asarray((np.abs(a) > p.a_max_rad_s2 * (1 + REL_TOL) + ABS_TOL / p.dt_s).any(axis=1))
-
-
-def box_over_accel_count(promises: Promises, q_rad: np.ndarray, held: set[int]) -> int:
-    """How many of the ``held`` commands (see :func:`violations`) exceed the acceleration limit."""
-    q = np.asarray(q_rad, dtype=np.float64)
-    if q.shape[0] < 2:
-        return 0
-    over = _over_accel(promises, _accel(promises, np.diff(q, axis=0) / promises.dt_s))
-    return sum(1 for k in held if 1 <= k <= len(over) and over[k - 1])

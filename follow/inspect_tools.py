@@ -15,10 +15,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from follow.errors import ConfigError, RecordingError
 from follow.frames import CameraInfo, DepthFrame, Float32Array, FloatArray, depth_to_points, project
+from follow.importers.images import read_depth_image
 from follow.pcd import read_pcd, write_pcd
 from follow.perception import Detection, make_pipeline
 from follow.perception.cloud import crop_depth, finite_mask
@@ -164,36 +164,6 @@ class LoadedInput:
     def info(self) -> CameraInfo | None:
         """The intrinsics, when the input is (or was fitted as) a depth image."""
         return self.frame.info if self.frame is not None else None
-
-
-def read_depth_image(path: Path) -> NDArray[np.uint16] | Float32Array:
-    """A single-channel depth image as ``uint16`` counts or ``float32``; RecordingError for colour/8-bit files."""
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".npy":
-            data = np.load(path, allow_pickle=False)
-        elif suffix in (".tif", ".tiff"):
-            import tifffile
-
-            data = tifffile.imread(path)
-        else:
-            from PIL import Image
-
-            with Image.open(path) as image:
-                data = np.asarray(image)
-    except Exception as exc:
-        raise RecordingError(f"cannot read {path} as an image ({type(exc).__name__}: {exc})",
-                             "give a 16-bit PNG, TIFF, PGM or .npy depth image") from None
-    if data.ndim != 2:
-        raise RecordingError(f"{path} has shape {data.shape}, not a single-channel depth image",
-                             "give the 16-bit depth image, not a colour one")
-    if data.dtype in (np.uint8, np.int8, np.bool_):
-        raise RecordingError(f"{path} is an 8-bit image, not depth", "give a 16-bit (or float) depth image")
-    if data.dtype.kind == "f":
-        return np.ascontiguousarray(data, dtype=np.float32)
-    if data.size and (int(data.min()) < 0 or int(data.max()) > 65535):
-        raise RecordingError(f"{path} holds values outside 0…65535", "give a 16-bit depth image")
-    return np.ascontiguousarray(data, dtype=np.uint16)
 
 
 def fit_pinhole(cloud_m: Float32Array) -> CameraInfo | None:

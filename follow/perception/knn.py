@@ -4,8 +4,9 @@ Points are counting-sorted into cubes of side ``cell_m`` (each cube's points con
 order). The cubes are processed one at a time: the 3×3×3 block around a cube is gathered once and shared by every
 point in it. A point's k + 1 nearest (itself included) are proven to lie in the block when at least k + 1 block points
 lie within the point's distance to the block's boundary; then they are picked by a threshold (guessed from the
-previous point, corrected by counting) and the few extra candidates dropped. The rare points the block cannot prove
-(sparse parts, outliers) search growing blocks until they can.
+previous point, corrected by counting passes — secant steps, bisection when one overshoots — that vectorize) and the
+few extra candidates dropped; many extras (rare) are sorted instead. The points the block cannot prove (sparse parts,
+outliers, about 3 %) search growing blocks, with the same threshold picking, until they can.
 
 Squared distances are float32 ``dx² + dy² + dz²``, as FLANN (PCL's kd-tree) computes them. PCL sums the k square roots
 in double in ascending order and rounds the mean to float32; any summation order gives the same float32 unless the
@@ -27,7 +28,11 @@ _PROOF_MARGIN = 1e-5
 # the double sum's relative error bound between two summation orders of ≤ 1000 terms, with a wide margin
 _SUM_ORDER_TOL = 1e-12
 # cube side over the typical k-th neighbour distance: measured fastest (bench/perception.py), exact at any value
-CELL_FACTOR = 1.6
+CELL_FACTOR = 1.4
+# half-width (cubes) of the block shared by a cube's points (2 with half the cube side measured slower)
+BLOCK_HALF = 1
+# extra candidates beyond the k + 1 accepted before the threshold is tightened
+SLACK = 2
 
 
 @njit(cache=True, nogil=True)
@@ -131,52 +136,36 @@ def _ordered_mean(sorted_d2, k):  # type: ignore[no-untyped-def]
     return np.float32(acc / k)
 
 
+@njit(cache=True, nogil=True, fastmath={"reassoc"})
+def _sqrt_sum(sel, n):  # type: ignore[no-untyped-def]
+    """Sum of the square roots (double) of ``sel[:n]`` in any order (reassociated, so vectorized)."""
+    acc = 0.0
+    for j in range(n):
+        acc += math.sqrt(np.float64(sel[j]))
+    return acc
+
+
 @njit(cache=True, nogil=True)
 def _mean_of_smallest(sel, c, k1, k):  # type: ignore[no-untyped-def]
     """Mean distance from the k1 = k + 1 smallest of ``sel[:c]`` (squared, self included); also their largest."""
     for e in range(c - k1):  # drop the c − k1 largest (c − k1 is small)
         last = c - 1 - e
         im = 0
+        vm = sel[0]
         for j in range(1, last + 1):
-            if sel[j] > sel[im]:
+            if sel[j] > vm:
                 im = j
+                vm = sel[j]
         sel[im] = sel[last]
-    acc = 0.0
-    top = np.float32(0.0)
-    for j in range(k1):
-        acc += math.sqrt(np.float64(sel[j]))
+    top = sel[0]
+    for j in range(1, k1):
         top = max(top, sel[j])
+    acc = _sqrt_sum(sel, k1)
     lo = np.float32(acc * (1.0 - _SUM_ORDER_TOL) / k)
     hi = np.float32(acc * (1.0 + _SUM_ORDER_TOL) / k)
     if lo == hi:
         return lo, top
     return _ordered_mean(np.sort(sel[:k1]), k), top
-
-
-@njit(cache=True, nogil=True)
-def _fallback(origin, dims, cstart, xs, ys, zs, cell, c0, c1, c2, px, py, pz, k1, k, buf):  # type: ignore[no-untyped-def]
-    """Growing blocks (half-width 2, 3, …) around the query until k1 points lie within the proof radius. ``buf`` is
-    a reusable float32 buffer; returns the mean and the (possibly grown) buffer."""
-    h = 2
-    while True:
-        r2 = _proof_sq(px, py, pz, origin, dims, cell, c0, c1, c2, h)
-        m = _block_size(cstart, dims, c0, c1, c2, h)
-        if m > buf.shape[0]:
-            buf = np.empty(2 * m, np.float32)
-        c = 0
-        for a in range(max(c2 - h, 0), min(c2 + h + 1, dims[2])):
-            for b in range(max(c1 - h, 0), min(c1 + h + 1, dims[1])):
-                base = dims[0] * (b + dims[1] * a)
-                for j in range(cstart[base + max(c0 - h, 0)], cstart[base + min(c0 + h, dims[0] - 1) + 1]):
-                    dx = xs[j] - px
-                    dy = ys[j] - py
-                    dz = zs[j] - pz
-                    d2 = dx * dx + dy * dy + dz * dz
-                    buf[c] = d2
-                    c += 1 if d2 <= r2 else 0
-        if c >= k1:
-            return _ordered_mean(np.sort(np.partition(buf[:c], k1 - 1)[:k1]), k), buf
-        h += 1
 
 
 @njit(cache=True, nogil=True)
@@ -188,11 +177,76 @@ def _count_within(d2s, m, tg):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
+def _select_mean(d2s, m, c, tg, r2, k1, k, sel):  # type: ignore[no-untyped-def]
+    """From the m squared distances ``d2s`` of a block whose proof radius² is ``r2``, with ``c`` of them ≤ the guess
+    ``tg``: raise the threshold (counting) until k1 lie within it, or give up at r2 (returns ok False). Then the mean
+    of the k1 smallest and their largest."""
+    while c < k1 and tg < r2:
+        # on a surface the count grows about linearly with the squared radius
+        tg = min(np.float32(tg * max(1.25, (k1 + 2.0) / max(c, 1))), r2)
+        c = _count_within(d2s, m, tg)
+    if c < k1:
+        return False, np.float32(0.0), np.float32(0.0)
+    lo = np.float32(0.0)
+    for _ in range(8):  # tighten (secant on the count, bisection when it overshoots) to a few extra candidates
+        if c <= k1 + SLACK:
+            break
+        tight = np.float32(tg * (k1 + 2.0) / c)
+        if tight <= lo:
+            tight = np.float32(0.5 * (lo + tg))
+        ct = _count_within(d2s, m, tight)
+        if ct >= k1:
+            tg, c = tight, ct
+        else:
+            lo = tight
+    c = 0
+    for j in range(m):
+        sel[c] = d2s[j]
+        c += 1 if d2s[j] <= tg else 0
+    if c > k1 + 16:
+        s = np.sort(sel[:c])
+        return True, _ordered_mean(s, k), s[k1 - 1]
+    mean, top = _mean_of_smallest(sel, c, k1, k)
+    return True, mean, top
+
+
+@njit(cache=True, nogil=True)
+def _fallback(origin, dims, cstart, xs, ys, zs, cell, c0, c1, c2, px, py, pz, k1, k, guess, h, buf, sel):  # type: ignore[no-untyped-def]
+    """Growing blocks (half-width h, h + 1, …) around the query until k1 points lie within the proof radius.
+    ``buf``, ``sel`` are reusable float32 buffers; returns the mean, the largest of the k1 and the (grown) buffers."""
+    while True:
+        r2 = _proof_sq(px, py, pz, origin, dims, cell, c0, c1, c2, h)
+        m = _block_size(cstart, dims, c0, c1, c2, h)
+        if m > buf.shape[0]:
+            buf = np.empty(2 * m, np.float32)
+            sel = np.empty(2 * m, np.float32)
+        tg = min(guess, r2)
+        c = 0
+        for a in range(max(c2 - h, 0), min(c2 + h + 1, dims[2])):
+            for b in range(max(c1 - h, 0), min(c1 + h + 1, dims[1])):
+                base = dims[0] * (b + dims[1] * a)
+                j0 = cstart[base + max(c0 - h, 0)]
+                for j in range(j0, cstart[base + min(c0 + h, dims[0] - 1) + 1]):
+                    dx = xs[j] - px
+                    dy = ys[j] - py
+                    dz = zs[j] - pz
+                    d2 = dx * dx + dy * dy + dz * dz
+                    buf[c] = d2
+                    c += 1
+        c = _count_within(buf, m, tg)
+        ok, mean, top = _select_mean(buf, m, c, tg, r2, k1, k, sel)
+        if ok:
+            return mean, top, buf, sel
+        h += 1
+
+
+@njit(cache=True, nogil=True)
 def mean_knn_dists(pts, k, cell):  # type: ignore[no-untyped-def]
     """For every point of ``pts`` (n ≥ k + 1, float32, finite), PCL's mean distance to its k nearest other points."""
     n = pts.shape[0]
     origin, dims, cstart, order, xs, ys, zs, skeys = _sorted_grid(pts, cell)
     k1 = k + 1
+    hb = BLOCK_HALF
     out = np.zeros(n, np.float32)
     cap = 64
     bx = np.empty(cap, np.float32)
@@ -201,6 +255,7 @@ def mean_knn_dists(pts, k, cell):  # type: ignore[no-untyped-def]
     d2s = np.empty(cap, np.float32)
     sel = np.empty(cap, np.float32)
     fbuf = np.empty(1024, np.float32)
+    fsel = np.empty(1024, np.float32)
     guess = np.float32(cell * cell)
     t0 = 0
     while t0 < n:
@@ -209,7 +264,7 @@ def mean_knn_dists(pts, k, cell):  # type: ignore[no-untyped-def]
         c0 = key % dims[0]
         c1 = (key // dims[0]) % dims[1]
         c2 = key // (dims[0] * dims[1])
-        m = _block_size(cstart, dims, c0, c1, c2, 1)
+        m = _block_size(cstart, dims, c0, c1, c2, hb)
         if m > cap:
             while m > cap:
                 cap *= 2
@@ -218,43 +273,31 @@ def mean_knn_dists(pts, k, cell):  # type: ignore[no-untyped-def]
             bz = np.empty(cap, np.float32)
             d2s = np.empty(cap, np.float32)
             sel = np.empty(cap, np.float32)
-        _gather(cstart, dims, xs, ys, zs, c0, c1, c2, 1, bx, by, bz)
+        _gather(cstart, dims, xs, ys, zs, c0, c1, c2, hb, bx, by, bz)
         for t in range(t0, t1):
             px = xs[t]
             py = ys[t]
             pz = zs[t]
-            r2 = _proof_sq(px, py, pz, origin, dims, cell, c0, c1, c2, 1)
-            c = 0
-            tg = np.float32(0.0)
+            r2 = _proof_sq(px, py, pz, origin, dims, cell, c0, c1, c2, hb)
+            ok = False
+            mean = np.float32(0.0)
+            top = np.float32(0.0)
             if m >= k1:
+                # a threshold a little above the k+1-th distance, from the previous point; counted as computed
+                tg = min(guess, r2)
                 for j in range(m):
                     dx = bx[j] - px
                     dy = by[j] - py
                     dz = bz[j] - pz
                     d2s[j] = dx * dx + dy * dy + dz * dz
-                # a threshold a little above the k+1-th distance: from the previous point, corrected by counting
-                # (on a surface the count grows about linearly with the squared radius)
-                tg = min(guess, r2)
                 c = _count_within(d2s, m, tg)
-                while c < k1 and tg < r2:
-                    tg = min(np.float32(tg * max(1.25, (k1 + 2.0) / max(c, 1))), r2)
-                    c = _count_within(d2s, m, tg)
-                if c > k1 + 4:
-                    tight = np.float32(tg * (k1 + 2.0) / c)
-                    ct = _count_within(d2s, m, tight)
-                    if ct >= k1:
-                        tg, c = tight, ct
-            if c >= k1:
-                c = 0
-                for j in range(m):
-                    sel[c] = d2s[j]
-                    c += 1 if d2s[j] <= tg else 0
-                mean, top = _mean_of_smallest(sel, c, k1, k)
-                out[order[t]] = mean
+                ok, mean, top = _select_mean(d2s, m, c, tg, r2, k1, k, sel)
+            if not ok:
+                mean, top, fbuf, fsel = _fallback(origin, dims, cstart, xs, ys, zs, cell, c0, c1, c2, px, py, pz, k1,
+                                                  k, guess, hb + 1, fbuf, fsel)
+            out[order[t]] = mean
+            if ok:
                 guess = np.float32(max(top, np.float32(1e-12)) * 1.1)
-            else:
-                out[order[t]], fbuf = _fallback(origin, dims, cstart, xs, ys, zs, cell, c0, c1, c2, px, py, pz, k1,
-                                                k, fbuf)
         t0 = t1
     return out
 
@@ -284,7 +327,7 @@ def knn_cell_m(points: Float32Array, k: int, r_k_m: float) -> float:
     """The cube side (m) for :func:`mean_knn_dists`: CELL_FACTOR × the typical k-th neighbour distance ``r_k_m``, so most
     points are proven by their 3×3×3 block, grown until the grid has at most 4 M cubes."""
     del k
-    cell = max(CELL_FACTOR * r_k_m, 1e-6)
+    cell = max(CELL_FACTOR * r_k_m / BLOCK_HALF, 1e-6)
     lo = points.min(axis=0).astype(np.float64)
     hi = points.max(axis=0).astype(np.float64)
     while float(np.prod(np.floor((hi - lo) / cell) + 1)) > 4_000_000:

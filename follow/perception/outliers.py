@@ -19,7 +19,7 @@ from follow.perception import grid, knn
 from follow.perception.cloud import BoolArray, as_points, finite_mask
 
 BRUTE_FORCE_MAX_POINTS = 64  # below this the brute force is as fast, and also serves n ≤ k
-CELL_SAMPLES = 8  # points whose k-th neighbour distance sizes the grid (speed only)
+CELL_SAMPLES = 12  # points whose k-th neighbour distance (in a subsample) sizes the grid (speed only)
 
 
 def sor_mean_distances(cloud: Float32Array, k: int) -> tuple[Float32Array, BoolArray]:
@@ -41,7 +41,10 @@ def sor_mean_distances(cloud: Float32Array, k: int) -> tuple[Float32Array, BoolA
     if n < k + 1 or n <= BRUTE_FORCE_MAX_POINTS:
         out[ok] = knn.mean_knn_dists_brute(good, k)
     else:
-        r_k = float(grid.kth_radius_sample(good, k, CELL_SAMPLES))
+        # every stride-th point: its (k // stride)-th neighbour lies about as far as the k-th in the whole cloud
+        stride = max(1, min(k // 4, n // 256))
+        sub = np.ascontiguousarray(good[::stride])
+        r_k = float(grid.kth_radius_sample(sub, max(1, k // stride), CELL_SAMPLES))
         out[ok] = knn.mean_knn_dists(good, k, knn.knn_cell_m(good, k, r_k))
     return out, ok
 

@@ -179,14 +179,14 @@ def _count_within(d2s, m, tg):  # type: ignore[no-untyped-def]
 @njit(cache=True, nogil=True)
 def _select_mean(d2s, m, c, tg, r2, k1, k, sel):  # type: ignore[no-untyped-def]
     """From the m squared distances ``d2s`` of a block whose proof radius² is ``r2``, with ``c`` of them ≤ the guess
-    ``tg``: raise the threshold (counting) until k1 lie within it, or give up at r2 (returns ok False). Then the mean
-    of the k1 smallest and their largest."""
+    ``tg``: raise the threshold (counting) until k1 lie within it, or give up at r2 (ok False; then ``top`` is the
+    count within r2). Then the mean of the k1 smallest and their largest."""
     while c < k1 and tg < r2:
         # on a surface the count grows about linearly with the squared radius
         tg = min(np.float32(tg * max(1.25, (k1 + 2.0) / max(c, 1))), r2)
         c = _count_within(d2s, m, tg)
     if c < k1:
-        return False, np.float32(0.0), np.float32(0.0)
+        return False, np.float32(0.0), np.float32(c)
     lo = np.float32(0.0)
     for _ in range(8):  # tighten (secant on the count, bisection when it overshoots) to a few extra candidates
         if c <= k1 + SLACK:
@@ -212,7 +212,7 @@ def _select_mean(d2s, m, c, tg, r2, k1, k, sel):  # type: ignore[no-untyped-def]
 
 @njit(cache=True, nogil=True)
 def _fallback(origin, dims, cstart, xs, ys, zs, cell, c0, c1, c2, px, py, pz, k1, k, guess, h, buf, sel):  # type: ignore[no-untyped-def]
-    """Growing blocks (half-width h, h + 1, …) around the query until k1 points lie within the proof radius.
+    """Growing blocks (half-width h and up) around the query until k1 points lie within the proof radius.
     ``buf``, ``sel`` are reusable float32 buffers; returns the mean, the largest of the k1 and the (grown) buffers."""
     while True:
         r2 = _proof_sq(px, py, pz, origin, dims, cell, c0, c1, c2, h)
@@ -237,7 +237,9 @@ def _fallback(origin, dims, cstart, xs, ys, zs, cell, c0, c1, c2, px, py, pz, k1
         ok, mean, top = _select_mean(buf, m, c, tg, r2, k1, k, sel)
         if ok:
             return mean, top, buf, sel
-        h += 1
+        # sparse here (outliers): grow the radius by about sqrt(k1 / count) (a surface), at most doubling it
+        grow = 2.0 if top < 1.0 else min(2.0, math.sqrt(k1 / top))
+        h = max(h + 1, np.int64(math.ceil(h * grow)))
 
 
 @njit(cache=True, nogil=True)

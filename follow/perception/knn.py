@@ -325,13 +325,27 @@ def mean_knn_dists_brute(pts, k):  # type: ignore[no-untyped-def]
     return out
 
 
+@njit(cache=True, nogil=True)
+def _bounds(pts):  # type: ignore[no-untyped-def]
+    """Per-axis minimum and maximum (float64) of ``pts`` (n ≥ 1, 3)."""
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for a in range(3):
+        lo[a] = pts[0, a]
+        hi[a] = pts[0, a]
+    for i in range(pts.shape[0]):
+        for a in range(3):
+            lo[a] = min(lo[a], pts[i, a])
+            hi[a] = max(hi[a], pts[i, a])
+    return lo, hi
+
+
 def knn_cell_m(points: Float32Array, k: int, r_k_m: float) -> float:
     """The cube side (m) for :func:`mean_knn_dists`: CELL_FACTOR × the typical k-th neighbour distance ``r_k_m``, so most
     points are proven by their 3×3×3 block, grown until the grid has at most 4 M cubes."""
     del k
     cell = max(CELL_FACTOR * r_k_m / BLOCK_HALF, 1e-6)
-    lo = points.min(axis=0).astype(np.float64)
-    hi = points.max(axis=0).astype(np.float64)
+    lo, hi = _bounds(points)
     while float(np.prod(np.floor((hi - lo) / cell) + 1)) > 4_000_000:
         cell *= 1.25
     return cell

@@ -33,11 +33,11 @@ def sor_mean_distances(cloud: Float32Array, k: int) -> tuple[Float32Array, BoolA
     pts = as_points(cloud)
     ok = finite_mask(pts)
     out = np.zeros(len(pts), np.float32)
-    good = pts[ok]
+    every = bool(ok.all())
+    good = np.ascontiguousarray(pts if every else pts[ok])
     n = len(good)
     if n == 0:
         return out, ok
-    good = np.ascontiguousarray(good)
     if n < k + 1 or n <= BRUTE_FORCE_MAX_POINTS:
         out[ok] = knn.mean_knn_dists_brute(good, k)
     else:
@@ -45,7 +45,10 @@ def sor_mean_distances(cloud: Float32Array, k: int) -> tuple[Float32Array, BoolA
         stride = max(1, min(k // 4, n // 256))
         sub = np.ascontiguousarray(good[::stride])
         r_k = float(grid.kth_radius_sample(sub, max(1, k // stride), CELL_SAMPLES))
-        out[ok] = knn.mean_knn_dists(good, k, knn.knn_cell_m(good, k, r_k))
+        means = knn.mean_knn_dists(good, k, knn.knn_cell_m(good, k, r_k))
+        if every:
+            return means, ok
+        out[ok] = means
     return out, ok
 
 

@@ -68,3 +68,16 @@ def test_voxel_grid_radix_path_equals_the_sort_path(seed: int) -> None:
     # PCL's minimum points per voxel drops the sparse voxels only
     dense = voxel_grid(pts, leaf, limits=limits, min_points_per_voxel=3)
     assert len(dense) <= len(voxel_grid(pts, leaf, limits=limits))
+
+
+def test_non_finite_points_get_zero_and_do_not_change_the_others() -> None:
+    rng = np.random.default_rng(11)
+    pts = np.c_[rng.random((900, 2)), 0.02 * rng.random(900)].astype(np.float32)
+    holed = pts.copy()
+    holed[::7, 1] = np.nan
+    holed[3::11, 2] = np.inf
+    got, valid = sor_mean_distances(holed, 12)
+    finite = np.isfinite(holed).all(axis=1)
+    np.testing.assert_array_equal(valid, finite)
+    assert (got[~finite] == 0).all()
+    np.testing.assert_array_equal(got[finite], knn.mean_knn_dists_brute(np.ascontiguousarray(pts[finite]), 12))

@@ -6,7 +6,8 @@ point in it. A point's k + 1 nearest (itself included) are proven to lie in the 
 lie within the point's distance to the block's boundary; then they are picked by a threshold (guessed from the
 previous point, corrected by counting passes — secant steps, bisection when one overshoots — that vectorize) and the
 few extra candidates dropped; many extras (rare) are sorted instead. The points the block cannot prove (sparse parts,
-outliers, about 3 %) search growing blocks, with the same threshold picking, until they can.
+outliers, about 4 %) search a box of cubes around themselves, sized from the count they had and widened until it
+proves them, with the same threshold picking.
 
 Squared distances are float32 ``dx² + dy² + dz²``, as FLANN (PCL's kd-tree) computes them. PCL sums the k square roots
 in double in ascending order and rounds the mean to float32; any summation order gives the same float32 unless the
@@ -211,35 +212,48 @@ def _select_mean(d2s, m, c, tg, r2, k1, k, sel):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
-def _fallback(origin, dims, cstart, xs, ys, zs, cell, c0, c1, c2, px, py, pz, k1, k, guess, h, buf, sel):  # type: ignore[no-untyped-def]
-    """Growing blocks (half-width h and up) around the query until k1 points lie within the proof radius.
-    ``buf``, ``sel`` are reusable float32 buffers; returns the mean, the largest of the k1 and the (grown) buffers."""
+def _box_fallback(origin, dims, cstart, xs, ys, zs, cell, px, py, pz, k1, k, rad, buf, sel):  # type: ignore[no-untyped-def]
+    """The cubes overlapping the box of half-side ``rad`` (m) around the query, widened until k1 points lie within
+    its proof radius (the distance to the box's faces inside the grid). ``buf``, ``sel`` are reusable float32
+    buffers; returns the mean, the largest of the k1 squared distances and the (grown) buffers."""
+    p = (px, py, pz)
+    lo = np.empty(3, np.int64)
+    hi = np.empty(3, np.int64)
     while True:
-        r2 = _proof_sq(px, py, pz, origin, dims, cell, c0, c1, c2, h)
-        m = _block_size(cstart, dims, c0, c1, c2, h)
+        r = 1e30
+        for a in range(3):
+            lo[a] = max(np.int64(math.floor((p[a] - rad - origin[a]) / cell)), 0)
+            hi[a] = min(np.int64(math.floor((p[a] + rad - origin[a]) / cell)), dims[a] - 1)
+            lo[a] = min(lo[a], hi[a])
+            if lo[a] > 0:
+                r = min(r, p[a] - (origin[a] + lo[a] * cell))
+            if hi[a] + 1 < dims[a]:
+                r = min(r, origin[a] + (hi[a] + 1) * cell - p[a])
+        r2 = np.float32(np.inf) if r >= 1e30 else np.float32((max(r, 0.0) * (1.0 - _PROOF_MARGIN)) ** 2)
+        m = 0
+        for a in range(lo[2], hi[2] + 1):
+            for b in range(lo[1], hi[1] + 1):
+                base = dims[0] * (b + dims[1] * a)
+                m += cstart[base + hi[0] + 1] - cstart[base + lo[0]]
         if m > buf.shape[0]:
             buf = np.empty(2 * m, np.float32)
             sel = np.empty(2 * m, np.float32)
-        tg = min(guess, r2)
-        c = 0
-        for a in range(max(c2 - h, 0), min(c2 + h + 1, dims[2])):
-            for b in range(max(c1 - h, 0), min(c1 + h + 1, dims[1])):
+        m = 0
+        for a in range(lo[2], hi[2] + 1):
+            for b in range(lo[1], hi[1] + 1):
                 base = dims[0] * (b + dims[1] * a)
-                j0 = cstart[base + max(c0 - h, 0)]
-                for j in range(j0, cstart[base + min(c0 + h, dims[0] - 1) + 1]):
+                for j in range(cstart[base + lo[0]], cstart[base + hi[0] + 1]):
                     dx = xs[j] - px
                     dy = ys[j] - py
                     dz = zs[j] - pz
-                    d2 = dx * dx + dy * dy + dz * dz
-                    buf[c] = d2
-                    c += 1
+                    buf[m] = dx * dx + dy * dy + dz * dz
+                    m += 1
+        tg = min(np.float32(rad * rad), r2)
         c = _count_within(buf, m, tg)
         ok, mean, top = _select_mean(buf, m, c, tg, r2, k1, k, sel)
         if ok:
             return mean, top, buf, sel
-        # sparse here (outliers): grow the radius by about sqrt(k1 / count) (a surface), at most doubling it
-        grow = 2.0 if top < 1.0 else min(2.0, math.sqrt(k1 / top))
-        h = max(h + 1, np.int64(math.ceil(h * grow)))
+        rad *= 2.0 if top < 1.0 else min(2.0, max(1.2, math.sqrt((k1 + 2.0) / top)))  # the box grows past the grid
 
 
 @njit(cache=True, nogil=True)
@@ -295,8 +309,11 @@ def mean_knn_dists(pts, k, cell):  # type: ignore[no-untyped-def]
                 c = _count_within(d2s, m, tg)
                 ok, mean, top = _select_mean(d2s, m, c, tg, r2, k1, k, sel)
             if not ok:
-                mean, top, fbuf, fsel = _fallback(origin, dims, cstart, xs, ys, zs, cell, c0, c1, c2, px, py, pz, k1,
-                                                  k, guess, hb + 1, fbuf, fsel)
+                # fewer than k1 within sqrt(r2) (top holds the count): search a box about sqrt(k1 / count) wider
+                grow = 2.0 if m < k1 or top < 1.0 else max(1.2, math.sqrt((k1 + 2.0) / top))
+                rad = min(max(math.sqrt(r2) * grow, 0.5 * cell), cell * (max(dims[0], dims[1], dims[2]) + 1.0))
+                mean, top, fbuf, fsel = _box_fallback(origin, dims, cstart, xs, ys, zs, cell, px, py, pz, k1, k, rad,
+                                                      fbuf, fsel)
             out[order[t]] = mean
             if ok:
                 guess = np.float32(max(top, np.float32(1e-12)) * 1.1)

@@ -222,9 +222,10 @@ def _box_fallback(origin, dims, cstart, xs, ys, zs, cell, px, py, pz, k1, k, rad
     while True:
         r = 1e30
         for a in range(3):
-            lo[a] = max(np.int64(math.floor((p[a] - rad - origin[a]) / cell)), 0)
-            hi[a] = min(np.int64(math.floor((p[a] + rad - origin[a]) / cell)), dims[a] - 1)
-            lo[a] = min(lo[a], hi[a])
+            top_a = dims[a] - 1
+            hi[a] = min(np.int64(math.floor((p[a] + rad - origin[a]) / cell)), top_a)
+            lo_a = np.int64(math.floor((p[a] - rad - origin[a]) / cell))
+            lo[a] = 0 if lo_a < 0 else (hi[a] if lo_a > hi[a] else lo_a)
             if lo[a] > 0:
                 r = min(r, p[a] - (origin[a] + lo[a] * cell))
             if hi[a] + 1 < dims[a]:

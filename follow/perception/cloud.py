@@ -5,7 +5,10 @@ Clouds are ``(N, 3)`` float32 arrays in the camera optical frame (metres); organ
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from follow.frames import Float32Array, FloatArray
@@ -21,9 +24,22 @@ def as_points(cloud: Float32Array) -> Float32Array:
     return np.ascontiguousarray(arr.reshape(-1, 3), dtype=np.float32)
 
 
+@njit(cache=True, nogil=True)
+def _finite_rows(points):  # type: ignore[no-untyped-def]
+    """One pass over ``(N, 3)`` float32: True where x, y and z are all finite."""
+    n = points.shape[0]
+    ok = np.empty(n, np.bool_)
+    for i in range(n):
+        ok[i] = math.isfinite(points[i, 0]) and math.isfinite(points[i, 1]) and math.isfinite(points[i, 2])
+    return ok
+
+
 def finite_mask(points: Float32Array) -> BoolArray:
     """True where all three coordinates are finite (PCL's ``isFinite``)."""
-    return np.asarray(np.isfinite(points).all(axis=-1))
+    arr = np.asarray(points)
+    if arr.ndim == 2 and arr.shape[1] == 3 and arr.dtype == np.float32:
+        return np.asarray(_finite_rows(arr))
+    return np.asarray(np.isfinite(arr).all(axis=-1))
 
 
 def passthrough_mask(points: Float32Array, axis: int, lo_m: float, hi_m: float, *, negative: bool = False) -> BoolArray:

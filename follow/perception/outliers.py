@@ -13,6 +13,7 @@ float32 ``dx² + dy² + dz²`` as FLANN computes them, so the decisions match PC
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from follow.frames import Float32Array
 from follow.perception import grid, knn
@@ -52,18 +53,37 @@ def sor_mean_distances(cloud: Float32Array, k: int) -> tuple[Float32Array, BoolA
     return out, ok
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def _threshold(distances, n_valid, std_mul):  # type: ignore[no-untyped-def]
+    """PCL's ``mean + std_mul·std``: running double sums in input order (PCL squares the float), n − 1 variance."""
+    s = 0.0
+    ss = 0.0
+    for i in range(distances.shape[0]):
+        d = distances[i]
+        s += np.float64(d)
+        ss += np.float64(d * d)
+    n = np.float64(n_valid)
+    mean = s / n
+    var = (ss - s * s / n) / (n - 1.0)
+    return mean + std_mul * np.sqrt(var)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _keep_mask(distances, n_valid, std_mul, negative):  # type: ignore[no-untyped-def]
+    """The threshold and the kept points in one call: removed when d > thr (``negative``: d ≤ thr); a NaN threshold
+    compares false, so every point is kept."""
+    thr = _threshold(distances, n_valid, std_mul)
+    keep = np.empty(distances.shape[0], np.bool_)
+    for i in range(distances.shape[0]):
+        d = np.float64(distances[i])
+        keep[i] = not (d <= thr) if negative else not (d > thr)
+    return keep
+
+
 def sor_threshold(distances: Float32Array, valid: BoolArray, std_mul: float) -> float:
     """PCL's SOR threshold ``mean + std_mul·std`` (float64); NaN when fewer than two points had neighbours."""
-    d = distances.astype(np.float64)
-    sq = (distances * distances).astype(np.float64)  # PCL squares the float
-    n = float(np.count_nonzero(valid))
-    # PCL accumulates in input order (a running double sum, which cumsum is; numpy's sum is pairwise)
-    s = float(np.cumsum(d)[-1]) if len(d) else 0.0
-    ss = float(np.cumsum(sq)[-1]) if len(sq) else 0.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mean = np.float64(s) / np.float64(n)
-        var = (np.float64(ss) - np.float64(s) * np.float64(s) / np.float64(n)) / (np.float64(n) - 1.0)
-        return float(mean + std_mul * np.sqrt(var))
+    d = np.ascontiguousarray(distances, dtype=np.float32)
+    return float(_threshold(d, int(np.count_nonzero(valid)), float(std_mul)))
 
 
 def statistical_outlier_mask(cloud: Float32Array, k: int, std_mul: float, *, negative: bool = False) -> BoolArray:
@@ -72,12 +92,8 @@ def statistical_outlier_mask(cloud: Float32Array, k: int, std_mul: float, *, neg
     ``negative`` returns the outliers instead (PCL ``setNegative``).
     """
     distances, valid = sor_mean_distances(cloud, k)
-    thr = sor_threshold(distances, valid, std_mul)
-    d = distances.astype(np.float64)
-    with np.errstate(invalid="ignore"):
-        # comparisons with a NaN threshold are false in C++ too: then every point is kept
-        removed = (d <= thr) if negative else (d > thr)
-    return np.asarray(~removed)
+    # comparisons with a NaN threshold are false in C++ too: then every point is kept
+    return np.asarray(_keep_mask(distances, int(np.count_nonzero(valid)), float(std_mul), bool(negative)))
 
 
 def statistical_outlier_removal(cloud: Float32Array, k: int, std_mul: float) -> Float32Array:

@@ -10,6 +10,7 @@ from typing import Annotated
 
 import typer
 
+from cli import import_cmds, live_cmds, perception_cmds
 from cli.options import ForceOpt, JsonOpt, ProfileOpt, SetOpt, resolve_profile
 from cli.render import (
     comparison_table,
@@ -232,21 +233,9 @@ def profiles_check(path: Annotated[Path, typer.Argument(help="A profile YAML fil
     console.print(f"{path}: valid profile {prof.name!r}")
 
 
-def _register_optional_commands() -> None:
-    """Commands that live in their own modules."""
-    import importlib
-
-    for module_name in ("cli.perception_cmds", "cli.live_cmds", "cli.import_cmds"):
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name == module_name:
-                continue
-            raise
-        module.register(app)
-
-
-_register_optional_commands()
+# commands that live in their own modules, registered explicitly
+for _module in (perception_cmds, live_cmds, import_cmds):
+    _module.register(app)
 
 
 def main() -> None:

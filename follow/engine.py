@@ -20,13 +20,14 @@ import numpy as np
 from follow.errors import FollowError, SafetyError
 from follow.frames import CameraInfo, DepthFrame, FloatArray
 from follow.kinematics import URModel, model_by_name
-from follow.mapping import GoalUpdate, Smoother, TargetMapper
+from follow.mapping import GoalUpdate, TargetMapper
 from follow.perception import Detection, make_pipeline
 from follow.planning import make_planner
 from follow.profile import Profile
 from follow.robots.base import RobotState
 from follow.runlog import RunLog
 from follow.safety import SafetyDecision, SafetyEnvelope
+from follow.smoothing import Smoother, make_smoother
 
 log = logging.getLogger(__name__)
 
@@ -57,8 +58,6 @@ class CycleResult:
 def _make_smoother(profile: Profile, latency_s: float) -> Smoother | None:
     if profile.mapping.smoothing.type == "none":
         return None
-    from follow.smoothing import make_smoother
-
     return make_smoother(profile.mapping.smoothing, latency_s)
 
 
@@ -94,7 +93,7 @@ class EngineCore:
         a latency figure; leaves the session state untouched."""
         from follow.kinematics import warm_up
 
-        make_pipeline(self.profile.perception, frame.info).process(frame)
+        self.pipeline.process(frame)  # stateless: the session is not affected
         warm_up()
         self.model.ik(self.T_start)
 

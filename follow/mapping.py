@@ -7,20 +7,12 @@ its start TCP plus the mapped motion of the target since the first frame. The or
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
 from follow.frames import FloatArray
 from follow.profile import MappingConfig, SafetyConfig
-
-
-class Smoother(Protocol):
-    """A target filter: ``update(p_m, t_s) -> p_m`` (3,) in metres; ``reset()`` forgets the history."""
-
-    def reset(self) -> None: ...
-
-    def update(self, p_m: FloatArray, t_s: float) -> FloatArray: ...
+from follow.smoothing import Deadband, Smoother
 
 
 def rotation_of(config: MappingConfig) -> FloatArray:
@@ -66,6 +58,7 @@ class TargetMapper:
         self._box_max = np.asarray(safety.workspace_max_m, dtype=np.float64)
         self._T_start = np.asarray(T_base_tool_start, dtype=np.float64).copy()
         self._smoother = smoother
+        self._deadband = Deadband(config.deadband_m)
         self._origin_cam: FloatArray | None = None
         self._published: FloatArray | None = None
 
@@ -92,10 +85,9 @@ class TargetMapper:
             position = np.asarray(self._smoother.update(position, t_s), dtype=np.float64)
         clipped = np.clip(position, self._box_min, self._box_max)
         clamped = bool(np.any(clipped != position))
-        published = (self._published is None
-                     or float(np.linalg.norm(clipped - self._published)) >= self._config.deadband_m)
-        if published:
-            self._published = clipped
+        before = self._published
+        self._published = self._deadband.update(clipped, t_s)
+        published = before is None or not np.array_equal(before, self._published)
         return GoalUpdate(self._goal(), position, published, clamped)
 
     def _goal(self) -> FloatArray | None:

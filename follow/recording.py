@@ -536,9 +536,8 @@ def index_mcap(path: str | Path) -> McapIndex:
                 return out
     except (McapError, OSError, ValueError, KeyError, EOFError, AssertionError, IndexError):
         pass  # fall back to streaming below
-    for record in _stream_records(p, out):
-        if isinstance(record, Message):
-            pass
+    for _ in _stream_records(p, out):  # streaming fills `out`
+        pass
     return out
 
 

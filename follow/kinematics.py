@@ -32,17 +32,21 @@ _SING_S5 = 1e-10  # |sin q5| below this is the wrist singularity: q6 is free and
 
 # ---------------------------------------------------------------- kernels (numba)
 @numba.njit(cache=True)
+def _dh_link(theta: float, d: float, a: float, alpha: float) -> FloatArray:  # pragma: no cover
+    """One link's transform A = Rz(θ) Tz(d) Tx(a) Rx(α)."""
+    ct, st = math.cos(theta), math.sin(theta)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    return np.array([[ct, -st * ca, st * sa, a * ct],
+                     [st, ct * ca, -ct * sa, a * st],
+                     [0.0, sa, ca, d],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+@numba.njit(cache=True)
 def _fk_kernel(d: FloatArray, a: FloatArray, alpha: FloatArray, q: FloatArray) -> FloatArray:  # pragma: no cover
     T = np.eye(4)
     for i in range(6):
-        ct, st = math.cos(q[i]), math.sin(q[i])
-        ca, sa = math.cos(alpha[i]), math.sin(alpha[i])
-        # A = Rz(θ) Tz(d) Tx(a) Rx(α)
-        A = np.array([[ct, -st * ca, st * sa, a[i] * ct],
-                      [st, ct * ca, -ct * sa, a[i] * st],
-                      [0.0, sa, ca, d[i]],
-                      [0.0, 0.0, 0.0, 1.0]])
-        T = T @ A
+        T = T @ _dh_link(q[i], d[i], a[i], alpha[i])
     return T
 
 
@@ -53,13 +57,7 @@ def _jacobian_kernel(d: FloatArray, a: FloatArray, alpha: FloatArray, q: FloatAr
     T = np.eye(4)
     axes[0, 2] = 1.0
     for i in range(6):
-        ct, st = math.cos(q[i]), math.sin(q[i])
-        ca, sa = math.cos(alpha[i]), math.sin(alpha[i])
-        A = np.array([[ct, -st * ca, st * sa, a[i] * ct],
-                      [st, ct * ca, -ct * sa, a[i] * st],
-                      [0.0, sa, ca, d[i]],
-                      [0.0, 0.0, 0.0, 1.0]])
-        T = T @ A
+        T = T @ _dh_link(q[i], d[i], a[i], alpha[i])
         origins[i + 1] = T[:3, 3]
         axes[i + 1] = T[:3, 2]
     J = np.zeros((6, 6))

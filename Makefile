@@ -30,7 +30,11 @@ demo: setup
 test: setup
 	$(BIN)/python -m pytest -q
 
+# bench.live compares the control loop with cyclictest (rt-tests): the machine's own wake-up floor.
 bench: setup
+	@if ! command -v cyclictest >/dev/null && [ "$$(id -u)" = 0 ]; then \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq rt-tests) >/dev/null || true; \
+	fi
 	$(BIN)/python -m bench
 
 lint: setup

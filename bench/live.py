@@ -6,6 +6,11 @@ for comparison, with the loop as a thread of this process. Prints median / p99 /
 missed and late cycles, the camera rate, perception and capture → goal latency, and how fast the stop went out after
 the session ended (a requested stop) or after a protective stop injected into the fake controller (a fault), and
 the CPU time the hypervisor stole from this VM meanwhile (late cycles on a shared VM coincide with it).
+
+The floor of the machine is measured in the same run: ``cyclictest`` (rt-tests, C, SCHED_FIFO 99, memory locked,
+CPU latency 0 µs) wakes every 2 ms alongside each case and counts its own wake-ups later than one period — cycles
+no loop on this machine could have kept — and a last row runs it alone on the idle machine. (``apt-get install
+rt-tests``; the columns read "—" without it.)
 ``python -m bench.live [--quick] [--seconds S]`` (30 s per case; quick 5 s).
 """
 
@@ -13,6 +18,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
+import signal
+import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -38,11 +46,60 @@ class Case:
 
 
 @dataclass
+class Floor:
+    """What cyclictest saw: wake-ups, those later than one period, the worst latency (ms)."""
+
+    wakeups: int
+    late: int
+    max_ms: float
+
+
+class CyclicTest:
+    """``cyclictest`` running beside a case: one thread, SCHED_FIFO 99, 2 ms interval, histogram in µs."""
+
+    HISTOGRAM_US = 100_000
+
+    def __init__(self, period_s: float = 0.002) -> None:
+        self.period_us = round(period_s * 1e6)
+        exe = shutil.which("cyclictest")
+        self.proc = None if exe is None else subprocess.Popen(
+            [exe, "-m", "-p", "99", "-i", str(self.period_us), "-q", "-h", str(self.HISTOGRAM_US)],
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+
+    def finish(self) -> Floor | None:
+        """Stop it and parse its histogram (None when cyclictest is not installed or failed)."""
+        if self.proc is None:
+            return None
+        self.proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = self.proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            return None
+        return parse_cyclictest(out, self.period_us)
+
+
+def parse_cyclictest(text: str, period_us: int) -> Floor | None:
+    """Histogram lines ``<µs> <count>`` and the ``# Max Latencies`` / ``# Total`` lines → :class:`Floor`."""
+    late, total, max_us = 0, 0, None
+    for line in text.splitlines():
+        parts = line.split()
+        if line.startswith("# Total:") and len(parts) >= 3:
+            total = int(parts[2])
+        elif line.startswith("# Max Latencies:") and len(parts) >= 4:
+            max_us = int(parts[3])
+        elif len(parts) == 2 and parts[0].isdigit() and parts[1].isdigit() and int(parts[0]) > period_us:
+            late += int(parts[1])
+    return None if max_us is None else Floor(total, late, max_us / 1e3)
+
+
+@dataclass
 class Row:
     case: Case
     summary: LiveSummary
     ended: str
     steal_ms: float
+    floor: Floor | None = None
 
 
 def steal_ms() -> float:
@@ -63,6 +120,7 @@ def run_case(case: Case, seconds: float, host: str) -> Row:
     profile = load_profile("robust", overrides)
     fake = FakeUR(host, *(["--faults", case.fault] if case.fault else [])) if case.robot == "rtde" else None
     steal0 = steal_ms()
+    cyclic = CyclicTest()
     try:
         summary = run_live(profile, None, duration_s=seconds, loop_mode=case.mode)
         ended = summary.stopped_by
@@ -71,9 +129,10 @@ def run_case(case: Case, seconds: float, host: str) -> Row:
         summary = found if found is not None else LiveSummary(output=Path(""))
         ended = f"ended by the fault: {exc.what}"
     finally:
+        floor = cyclic.finish()
         if fake is not None:
             fake.close()
-    return Row(case, summary, ended, steal_ms() - steal0)
+    return Row(case, summary, ended, steal_ms() - steal0, floor)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -98,7 +157,8 @@ def main(argv: list[str] | None = None) -> None:
     table = Table(title=f"`follow follow` (robust, synthetic camera 30 Hz) — control loop at 500 Hz, {seconds:g} s "
                         f"per case, {os.cpu_count()} CPUs")
     for col in ("case", "cycles", "median ms", "p99 ms", "max ms", "p99 |jitter| ms", "missed", "late > 1.5×",
-                "fps", "perception ms (p99)", "capture→goal ms (p99)", "stop after ms", "VM steal ms"):
+                "fps", "perception ms (p99)", "capture→goal ms (p99)", "stop after ms", "VM steal ms",
+                "floor: cyclictest late > 2 ms (max ms)"):
         table.add_column(col, justify="left" if col == "case" else "right")
     for r in rows:
         s = r.summary
@@ -108,7 +168,14 @@ def main(argv: list[str] | None = None) -> None:
                       f"{s.period_max_ms:.3f}", f"{s.jitter_p99_ms:.3f}", str(s.missed_cycles), str(s.late_cycles),
                       f"{s.camera_fps_hz:.1f}", f"{perception.p99_ms:.2f}" if perception else "—",
                       f"{latency.p99_ms:.2f}" if latency else "—",
-                      f"{s.stop_latency_ms:.3f}" if s.stop_latency_ms is not None else "—", f"{r.steal_ms:.0f}")
+                      f"{s.stop_latency_ms:.3f}" if s.stop_latency_ms is not None else "—", f"{r.steal_ms:.0f}",
+                      _floor_text(r.floor))
+    console.print("[bench.live] cyclictest alone on the idle machine ...")
+    idle = CyclicTest()
+    time.sleep(seconds)
+    idle_floor = idle.finish()
+    table.add_row("machine floor: cyclictest alone, idle", str(idle_floor.wakeups if idle_floor else "—"),
+                  *("",) * 11, _floor_text(idle_floor))
     console.print(table)
     for r in rows:
         console.print(f"{r.case.name}: {r.ended}")
@@ -116,6 +183,10 @@ def main(argv: list[str] | None = None) -> None:
     proc, thread = by.get(cases[1].name), by.get(cases[2].name)
     if proc is not None and thread is not None and proc.jitter_p99_ms > 0:
         console.print(f"thread / process p99 |jitter| ratio: {thread.jitter_p99_ms / proc.jitter_p99_ms:.1f}×")
+
+
+def _floor_text(floor: Floor | None) -> str:
+    return "—" if floor is None else f"{floor.late} ({floor.max_ms:.2f})"
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ Plug-in objects (built inside the loop by picklable factories, e.g. ``functools.
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import multiprocessing as mp
 import os
@@ -42,6 +43,7 @@ import numpy as np
 from follow import errors
 from follow.errors import DeviceError, FollowError
 from follow.frames import FloatArray
+from follow.realtime import LowLatency, lock_memory, set_helper_threads_priority, set_normal_priority, set_realtime_priority
 from follow.robots.base import Robot, RobotState
 
 log = logging.getLogger(__name__)
@@ -275,12 +277,14 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
              realtime_priority: int | None = None, own_process: bool = False) -> None:
     """The loop body (thread or process): runs until ``stop`` is set or something fails; reports on ``out``.
 
-    The calling thread gets ``realtime_priority`` after the first cycle (the robot's own threads, created while it
-    opened, keep the normal policy, so a busy-waiting client call cannot starve them) and loses it before the stop.
-    With ``own_process`` those other threads get ``realtime_priority - 1`` (no priority inversion on their locks).
+    After the first cycle the calling thread gets ``realtime_priority`` and the process a :class:`LowLatency`
+    section (CPU latency request 0 µs, short GIL switch interval; with ``own_process`` also the robot client's own
+    threads at ``realtime_priority - 1``: no priority inversion on their locks). The stop is sent at that priority;
+    the priorities are restored after it, before the robot is closed.
     """
     robot: Robot | None = None
     raised = False
+    low_latency = LowLatency()
     reason, error, fault_t = "stopped", None, None
     cycles, stop_sent = 0, None
     try:
@@ -289,6 +293,11 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
         planner = spec.planner_factory(state)
         envelope = spec.envelope_factory(state)
         period_s = robot.control_period_s
+        if own_process:
+            # what the factories imported and built (numba, pinocchio, the robot client) joins the frozen generation:
+            # a full collection scanning it would take tens of ms in a cycle
+            gc.collect()
+            gc.freeze()
         out.put(("ready", {"control_period_s": period_s, "q_rad": [float(v) for v in state.q_rad]}))
         t_start = prev_t = time.monotonic()
         fault_t = None
@@ -333,26 +342,30 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
                 break
             state = robot.wait_cycle()
             if cycles == 1 and realtime_priority is not None:
-                log.info("control loop thread: scheduling %s", set_realtime_priority(realtime_priority))
+                scheduling = set_realtime_priority(realtime_priority)
                 if own_process:
                     set_helper_threads_priority(max(1, realtime_priority - 1))
+                low_latency.__enter__()
                 raised = True
+                log.info("control loop thread: scheduling %s; %s", scheduling, low_latency.describe())
     except BaseException as exc:  # every failure ends in a stop; the parent re-raises the FollowError
         reason, error, fault_t = "error", _error_payload(exc), time.monotonic()
         if not isinstance(exc, FollowError):
             log.exception("control loop failed")
     finally:
         missed, stopped_t = 0, None
-        if raised:
-            set_normal_priority()
-            if own_process:
-                set_helper_threads_priority(None)
         if robot is not None:
             stop_sent = time.monotonic()
             with contextlib.suppress(Exception):
                 robot.stop()
             stopped_t = time.monotonic()
             missed = int(getattr(robot, "missed_cycles", 0))
+        if raised:
+            low_latency.__exit__(None, None, None)
+            set_normal_priority()
+            if own_process:
+                set_helper_threads_priority(None)
+        if robot is not None:
             with contextlib.suppress(Exception):
                 robot.close()
         out.put(("done", {"reason": reason, "error": error, "cycles": cycles, "missed_cycles": missed,
@@ -360,61 +373,16 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
                           "stopped_t_s": stopped_t, "closed_t_s": time.monotonic()}))
 
 
-def set_realtime_priority(priority: int | None) -> str:
-    """Give the calling thread SCHED_FIFO ``priority`` (Linux, needs CAP_SYS_NICE); else try nice −10.
-
-    Returns what was obtained ("fifo 20", "nice -10" or "normal"); never raises.
-    """
-    if priority is None:
-        return "normal"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # type: ignore[attr-defined]
-        return f"fifo {priority}"
-    except (OSError, AttributeError):
-        pass
-    try:
-        os.setpriority(os.PRIO_PROCESS, 0, -10)
-        return "nice -10"
-    except OSError:
-        return "normal"
-
-
-def set_normal_priority() -> None:
-    """Back to the default policy for the calling thread (never raises)."""
-    with contextlib.suppress(OSError, AttributeError):
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # type: ignore[attr-defined]
-
-
-def _other_threads() -> list[int]:
-    """Thread ids of this process except the calling thread (Linux /proc; empty elsewhere)."""
-    try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        return []
-    return [t for t in tids if t != threading.get_native_id()]
-
-
-def set_helper_threads_priority(priority: int | None) -> None:
-    """SCHED_FIFO ``priority`` for the process' other threads (None: back to normal); never raises.
-
-    In the loop's own process those are the robot client's I/O threads: when the loop thread is real-time and they
-    are not, a client call that waits on their lock stalls behind whatever preempted them (priority inversion).
-    """
-    for tid in _other_threads():
-        with contextlib.suppress(OSError, AttributeError):
-            if priority is None:
-                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))  # type: ignore[attr-defined]
-            else:
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))  # type: ignore[attr-defined]
-
-
 def _process_main(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
                   realtime_priority: int | None) -> None:
-    import gc
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the engine, which requests the stop
     gc.freeze()
+    t0 = time.monotonic()
+    locked = lock_memory() if realtime_priority is not None else False  # before the robot opens: it takes a while
+    log.info("control loop process: memory %s (%.0f ms)", "locked" if locked else "not locked",
+             (time.monotonic() - t0) * 1e3)
     run_loop(spec, goal, ring, stop, out, realtime_priority, own_process=True)
     out.close()
     out.join_thread()

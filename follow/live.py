@@ -44,12 +44,11 @@ from follow.engine import EngineCore, SessionSummary, stage_statistics
 from follow.errors import ConfigError, DeviceError, FollowError
 from follow.frames import DepthFrame, FloatArray
 from follow.profile import CameraConfig, Profile, RobotConfig
-from follow.robots.base import Robot, RobotState
+from follow.robots.base import SKIP_START_CYCLES, Robot, RobotState
 
 log = logging.getLogger(__name__)
 
 PERIOD_KEY = "control_period_s"  # RobotState.extra key: the period the robot really runs at (s)
-SKIP_START_CYCLES = 5  # the first cycles include arming the watchdog (one command round trip): not in the period stats
 LATE_FACTOR = 1.5  # a period longer than this × nominal counts as late
 SWITCH_INTERVAL_S = 0.0005  # GIL switch interval while a live session runs (Python's default: 5 ms)
 

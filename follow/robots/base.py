@@ -9,6 +9,8 @@ import numpy as np
 
 from follow.frames import FloatArray
 
+SKIP_START_CYCLES = 5  # the first cycles include arming the watchdog (one command round trip): not counted as missed
+
 
 @dataclass
 class RobotState:

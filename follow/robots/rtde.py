@@ -29,7 +29,7 @@ import numpy as np
 from follow.errors import ConfigError, DeviceError, SafetyError
 from follow.frames import FloatArray
 from follow.profile import RobotConfig
-from follow.robots.base import RobotState
+from follow.robots.base import SKIP_START_CYCLES, RobotState
 
 log = logging.getLogger(__name__)
 
@@ -185,7 +185,8 @@ class RtdeRobot:
         self._deadline_s += self._period_s
         if now > self._deadline_s:  # overran: count the periods lost and restart the grid from now
             lost = int((now - self._deadline_s) / self._period_s) + 1
-            self.missed_cycles += lost
+            if self.cycles >= SKIP_START_CYCLES:
+                self.missed_cycles += lost
             self._deadline_s += lost * self._period_s
         _sleep_until(self._deadline_s)
         self.cycles += 1

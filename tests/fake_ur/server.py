@@ -16,6 +16,7 @@ import os
 import re
 import socket
 import struct
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -31,6 +32,8 @@ log = logging.getLogger("fake_ur")
 
 DASHBOARD_PORT, SCRIPT_PORT, RTDE_PORT = 29999, 30003, 30004
 CONTROL_PORT = 30100
+CONTROLLER_PRIORITY = 30  # SCHED_FIFO of the plant and RTDE threads: above the host's loop (20) and its helpers (19)
+GIL_SWITCH_INTERVAL_S = 0.0002  # the plant thread waits at most this long for the GIL held by a non-real-time thread
 
 # Command ids of the ur_rtde control script (read from the script the client uploads).
 CMD_NAMES = {0: "none", 1: "moveJ", 2: "moveJ_IK", 3: "moveL", 4: "moveL_FK", 9: "speedJ", 10: "speedL", 11: "servoJ",
@@ -130,6 +133,7 @@ class FakeController:
         self.pending_done = False
         self.last_cmd = 0
         self.watchdog_hz: float | None = None
+        self._cpu_latency_fd: int | None = None  # the PM QoS request stays while this fd is open
         self.watchdog_last_s = 0.0
         self.watchdog_register = "input_int_register_0"
         self.stream_pause_until_s = 0.0
@@ -368,10 +372,12 @@ class FakeController:
             threading.Thread(target=self.inject, args=(kind, arg), daemon=True).start()
 
     def _realtime_thread(self) -> None:
-        """A real controller's servo and RTDE threads are real-time: ask for it, ignore a refusal."""
+        """A real controller's servo and RTDE threads are real-time, on a machine of their own: here they ask for a
+        SCHED_FIFO priority above the host's control loop (20) so the host on the same CPUs cannot delay the
+        stand-in for the robot; a refusal is ignored."""
         if self.opt.realtime:
             with contextlib.suppress(OSError, AttributeError):
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(CONTROLLER_PRIORITY))
 
     def _tick_loop(self) -> None:
         self._realtime_thread()
@@ -620,7 +626,12 @@ class FakeController:
         threading.Thread(target=accept, daemon=True).start()
 
     def start(self) -> None:
-        """Bind every server and start the plant."""
+        """Bind every server and start the plant (real-time settings first, when ``realtime``)."""
+        if self.opt.realtime:
+            sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+            with contextlib.suppress(OSError):  # idle CPUs poll instead of halting: prompt wake-ups (PM QoS, 0 us)
+                self._cpu_latency_fd = os.open("/dev/cpu_dma_latency", os.O_WRONLY)
+                os.write(self._cpu_latency_fd, struct.pack("i", 0))
         self._listen(DASHBOARD_PORT, self._dashboard_client, True)
         self._listen(SCRIPT_PORT, self._script_client, True)
         self._listen(RTDE_PORT, self._rtde_client, False)

@@ -1,0 +1,146 @@
+"""Operating-system settings for a real-time thread: scheduling policy, CPU wake-up latency, memory locking, GIL.
+
+Everything here asks the OS for something and accepts a refusal: each function reports what it obtained (for the
+log) and never raises, so the control loop runs — less punctually — without root or on another OS.
+
+* :func:`set_realtime_priority` / :func:`set_normal_priority`: SCHED_FIFO for the calling thread (fallback nice −10).
+* :func:`set_helper_threads_priority`: SCHED_FIFO for the process' other threads (the robot client's I/O threads),
+  so a call that waits on their lock cannot stall behind a preempted normal thread (priority inversion).
+* :class:`LowLatency`: for the life of a real-time section, holds the PM QoS CPU latency request at 0 µs
+  (``/dev/cpu_dma_latency``, what ``cyclictest`` does: idle CPUs poll instead of entering deep C-states or halting
+  the virtual CPU, which cuts wake-up latency), locks the process' memory (``mlockall``: no page fault in a cycle)
+  and shortens the GIL switch interval (a thread that needs the GIL waits at most this long for another to yield).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import os
+import struct
+import sys
+import threading
+
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+MCL_CURRENT, MCL_FUTURE = 1, 2
+DEFAULT_SWITCH_INTERVAL_S = 0.0005  # GIL hand-over bound inside the loop's process (Python's default is 0.005 s)
+
+
+def set_realtime_priority(priority: int | None) -> str:
+    """Give the calling thread SCHED_FIFO ``priority`` (Linux, needs CAP_SYS_NICE); else try nice −10.
+
+    Returns what was obtained ("fifo 20", "nice -10" or "normal"); never raises.
+    """
+    if priority is None:
+        return "normal"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # type: ignore[attr-defined]
+        return f"fifo {priority}"
+    except (OSError, AttributeError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, -10)
+        return "nice -10"
+    except OSError:
+        return "normal"
+
+
+def set_normal_priority() -> None:
+    """Back to the default policy for the calling thread (never raises)."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # type: ignore[attr-defined]
+
+
+def _other_threads() -> list[int]:
+    """Thread ids of this process except the calling thread (Linux /proc; empty elsewhere)."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return []
+    return [t for t in tids if t != threading.get_native_id()]
+
+
+def set_helper_threads_priority(priority: int | None) -> None:
+    """SCHED_FIFO ``priority`` for the process' other threads (None: back to normal); never raises."""
+    for tid in _other_threads():
+        with contextlib.suppress(OSError, AttributeError):
+            if priority is None:
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))  # type: ignore[attr-defined]
+            else:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))  # type: ignore[attr-defined]
+
+
+def lock_memory() -> bool:
+    """Lock current and future pages of this process in RAM (``mlockall``; Linux, needs CAP_IPC_LOCK or a high
+    memlock limit): no page fault can stall a later cycle. It faults every mapped page in first, which takes tens of
+    ms in a big process: call it before the real-time part starts. Returns whether it was granted; never raises."""
+    name = ctypes.util.find_library("c")
+    if not sys.platform.startswith("linux") or name is None:
+        return False
+    try:
+        libc = ctypes.CDLL(name, use_errno=True)
+        return int(libc.mlockall(MCL_CURRENT | MCL_FUTURE)) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _munlockall() -> None:
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(name).munlockall()
+
+
+class LowLatency:
+    """Context manager: CPU latency request 0 µs, memory locked, short GIL switch interval; undone on exit.
+
+    ``lock_memory`` is off by default for threads that share a process with big allocations (perception): locking
+    a multi-GB address space can fail or hurt; the control loop's own process turns it on.
+    ``obtained`` lists what the OS granted, e.g. ``["cpu latency 0 us", "memory locked", "gil 0.5 ms"]``.
+    """
+
+    def __init__(self, *, cpu_latency_us: int | None = 0, lock_memory: bool = False,
+                 switch_interval_s: float | None = DEFAULT_SWITCH_INTERVAL_S) -> None:
+        self.cpu_latency_us = cpu_latency_us
+        self.lock_memory = lock_memory
+        self.switch_interval_s = switch_interval_s
+        self.obtained: list[str] = []
+        self._qos_fd: int | None = None
+        self._locked = False
+        self._old_switch_s: float | None = None
+
+    def __enter__(self) -> LowLatency:
+        if self.cpu_latency_us is not None:
+            try:
+                fd = os.open(CPU_LATENCY_DEVICE, os.O_WRONLY)
+                os.write(fd, struct.pack("i", int(self.cpu_latency_us)))  # held while the fd stays open
+                self._qos_fd = fd
+                self.obtained.append(f"cpu latency {self.cpu_latency_us} us")
+            except OSError:
+                self._qos_fd = None
+        if self.lock_memory and lock_memory():
+            self._locked = True
+            self.obtained.append("memory locked")
+        if self.switch_interval_s is not None:
+            self._old_switch_s = sys.getswitchinterval()
+            sys.setswitchinterval(self.switch_interval_s)
+            self.obtained.append(f"gil {self.switch_interval_s * 1e3:g} ms")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._qos_fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._qos_fd)
+            self._qos_fd = None
+        if self._locked:
+            _munlockall()
+            self._locked = False
+        if self._old_switch_s is not None:
+            sys.setswitchinterval(self._old_switch_s)
+            self._old_switch_s = None
+
+    def describe(self) -> str:
+        """What was obtained, for the log ("none" when the OS refused everything)."""
+        return ", ".join(self.obtained) or "none"

@@ -101,6 +101,8 @@ def follow_cmd(
     record: Annotated[Path | None, typer.Option("--record", help="Write the run (ROS 2 MCAP) here.")] = None,
     duration: Annotated[float | None, typer.Option("--duration", help="Stop after this many seconds.")] = None,
     scenario: Annotated[str | None, typer.Option("--scenario", help="Synthetic scenario.")] = None,
+    move_to_start: Annotated[bool, typer.Option(
+        "--move-to-start", help="First move the arm to robot.q_start_deg (slow moveJ, checked against the envelope).")] = False,
     profile: ProfileOpt = "robust",
     overrides: SetOpt = None,
     force: ForceOpt = False,
@@ -117,7 +119,7 @@ def follow_cmd(
         extra.append(f"camera.scenario={scenario}")
     prof = resolve_profile(profile, overrides, extra)
     with live_panel(not as_json) as status:
-        summary = run_live(prof, record, force=force, duration_s=duration, status=status)
+        summary = run_live(prof, record, force=force, duration_s=duration, status=status, move_to_start=move_to_start)
     finish(summary, as_json, f"Follow with {prof.name}")
 
 

@@ -83,6 +83,9 @@ class LoopSpec:
         envelope_factory: builds the envelope from the first state.
         halt_stop_s: end the loop when the envelope has halted this long (None: keep holding).
         max_s: end the loop after this long (None: until stopped).
+        start_q_rad: before the first cycle, a blocking joint move (moveJ) to these joints (rad); None: start
+            where the arm is. The caller checks them against the envelope first.
+        move_speed_rad_s / move_accel_rad_s2: that move's joint speed (rad/s) and acceleration (rad/s²).
     """
 
     robot_factory: Callable[[], Robot]
@@ -90,6 +93,9 @@ class LoopSpec:
     envelope_factory: Callable[[RobotState], Envelope]
     halt_stop_s: float | None = None
     max_s: float | None = None
+    start_q_rad: tuple[float, ...] | None = None
+    move_speed_rad_s: float = 0.3
+    move_accel_rad_s2: float = 0.5
 
 
 @dataclass
@@ -290,6 +296,13 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
     try:
         robot = spec.robot_factory()
         state = robot.state()
+        if spec.start_q_rad is not None:
+            move_to = getattr(robot, "move_to", None)
+            if move_to is None:
+                raise DeviceError(f"{type(robot).__name__} cannot move to the start joints", "start without it")
+            log.info("moving to the start joints %s rad at %.2f rad/s", list(spec.start_q_rad), spec.move_speed_rad_s)
+            state = move_to(np.asarray(spec.start_q_rad, dtype=np.float64), spec.move_speed_rad_s,
+                            spec.move_accel_rad_s2)
         planner = spec.planner_factory(state)
         envelope = spec.envelope_factory(state)
         period_s = robot.control_period_s
@@ -461,6 +474,14 @@ class ControlLoop:
         self._pump()
         out, self._events = self._events, []
         return out
+
+    @property
+    def exitcode(self) -> int | None:
+        """The loop process' exit code once it ended (negative: killed by that signal); None in thread mode."""
+        if self.mode != "process" or self._runner is None:
+            return None
+        code = self._runner.exitcode
+        return int(code) if code is not None else None
 
     def poll(self) -> LoopResult | None:
         """The result once the loop ended (by itself or stopped), else None."""

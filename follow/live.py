@@ -50,6 +50,8 @@ log = logging.getLogger(__name__)
 
 PERIOD_KEY = "control_period_s"  # RobotState.extra key: the period the robot really runs at (s)
 LATE_FACTOR = 1.5  # a period longer than this × nominal counts as late
+MOVE_TO_START_SPEED_RAD_S = 0.3  # --move-to-start: a slow joint move (the pendant's moveJ default is 1.05 rad/s)
+MOVE_TO_START_ACCEL_RAD_S2 = 0.5
 SWITCH_INTERVAL_S = 0.0005  # GIL switch interval while a live session runs (Python's default: 5 ms)
 
 
@@ -110,6 +112,13 @@ class PacedSimRobot:
         sleep_until(self._deadline_s)
         self.cycles += 1
         self._state = self._mark(self.sim.wait_cycle())
+        return self._state
+
+    def move_to(self, q_rad: FloatArray, speed_rad_s: float = 0.3, accel_rad_s2: float = 0.5) -> RobotState:
+        """Simulated blocking moveJ: the arm is at ``q_rad`` at rest (at once; speed and acceleration unused)."""
+        self.sim.reset(np.asarray(q_rad, dtype=np.float64), self.sim.state().t_s)
+        self._deadline_s = None
+        self._state = self._mark(self.sim.state())
         return self._state
 
     def stop(self) -> None:
@@ -243,14 +252,27 @@ def live_envelope(profile: Profile, state: RobotState) -> Any:
     return envelope
 
 
-def loop_spec(profile: Profile) -> LoopSpec:
-    """The control loop of a live session (picklable: partials of this module's functions)."""
+def start_joints(profile: Profile) -> tuple[float, ...]:
+    """``robot.q_start_deg`` in rad, checked against the envelope (a SafetyError names what is outside it)."""
+    from follow.kinematics import model_by_name
+    from follow.safety import SafetyEnvelope
+
+    q = np.deg2rad(np.asarray(profile.robot.q_start_deg, dtype=np.float64))
+    SafetyEnvelope(profile.safety, profile.robot, model_by_name(profile.robot.model)).check_configuration(q)
+    return tuple(float(v) for v in q)
+
+
+def loop_spec(profile: Profile, move_to_start: bool = False) -> LoopSpec:
+    """The control loop of a live session (picklable: partials of this module's functions); with ``move_to_start``
+    the loop first moves the arm to ``robot.q_start_deg`` (moveJ at ``MOVE_TO_START_SPEED_RAD_S``)."""
     import functools
 
     level = logging.getLogger().getEffectiveLevel()
     return LoopSpec(robot_factory=functools.partial(open_live_robot, profile.robot, level),
                     planner_factory=functools.partial(live_planner, profile),
-                    envelope_factory=functools.partial(live_envelope, profile))
+                    envelope_factory=functools.partial(live_envelope, profile),
+                    start_q_rad=start_joints(profile) if move_to_start else None,
+                    move_speed_rad_s=MOVE_TO_START_SPEED_RAD_S, move_accel_rad_s2=MOVE_TO_START_ACCEL_RAD_S2)
 
 
 # ============================================================================ engine side
@@ -477,8 +499,9 @@ class _Session:
 
     def __init__(self, profile: Profile, output: Path | None, *, force: bool, duration_s: float | None,
                  tail_s: float, status: Callable[[LiveStatus], None] | None, status_interval_s: float,
-                 loop_mode: str) -> None:
+                 loop_mode: str, move_to_start: bool = False) -> None:
         self.profile = profile
+        self.move_to_start = move_to_start
         self.output = output
         self.force = force
         self.duration_s = duration_s
@@ -627,7 +650,8 @@ class _Session:
                     self.run = RunLog(self.output, profile.to_yaml(), force=self.force,
                                       camera_frame=camera.info.frame_id,
                                       source=f"live {camera_description(profile.camera)} → {self.summary.robot}")
-                loop = ControlLoop(loop_spec(profile), mode="process" if self.loop_mode == "process" else "thread")
+                spec = loop_spec(profile, self.move_to_start)
+                loop = ControlLoop(spec, mode="process" if self.loop_mode == "process" else "thread")
                 info = loop.start()
                 period_s = float(info["control_period_s"])
                 q0 = np.asarray(info["q_rad"], dtype=np.float64)
@@ -803,8 +827,8 @@ def _stop_loop(loop: ControlLoop) -> LoopResult:
         return LoopResult("error", DeviceError(f"the control loop could not be stopped cleanly ({exc})",
                                                "check the robot: it may still hold its last target"))
     # a loop process that died (a crash in native code) never reports: say so, with its signal
-    exitcode = getattr(getattr(loop, "_runner", None), "exitcode", None)
-    if result.error is not None and result.cycles == 0 and isinstance(exitcode, int) and exitcode < 0:
+    exitcode = loop.exitcode
+    if result.error is not None and result.cycles == 0 and exitcode is not None and exitcode < 0:
         import signal as signals
 
         try:
@@ -820,7 +844,7 @@ def _stop_loop(loop: ControlLoop) -> LoopResult:
 def run_live(profile: Profile, output: str | Path | None = None, *, force: bool = False,
              duration_s: float | None = None, tail_s: float = 0.0,
              status: Callable[[LiveStatus], None] | None = None, status_interval_s: float = 0.25,
-             loop_mode: str = "process") -> LiveSummary:
+             loop_mode: str = "process", move_to_start: bool = False) -> LiveSummary:
     """Follow the profile's camera with the profile's robot in real time; write the run to ``output`` (optional).
 
     Args:
@@ -831,6 +855,8 @@ def run_live(profile: Profile, output: str | Path | None = None, *, force: bool 
         tail_s: after the stream ends, keep the loop running this long (s) before the stop (the arm settles).
         status: called with a :class:`LiveStatus` every ``status_interval_s`` (s) from the engine thread.
         loop_mode: ``process`` (default: the loop has its own interpreter) or ``thread``.
+        move_to_start: first move the arm to ``robot.q_start_deg`` (a slow moveJ, after checking those joints
+            against the envelope), so a session starts where its profile says; otherwise it starts where the arm is.
 
     Returns:
         The :class:`LiveSummary`; ``interrupted`` is set when Ctrl-C ended it.
@@ -845,7 +871,8 @@ def run_live(profile: Profile, output: str | Path | None = None, *, force: bool 
     if duration_s is not None and not duration_s > 0:
         raise ConfigError(f"--duration {duration_s!r} must be positive", "give the session length in seconds")
     session = _Session(profile, Path(output) if output is not None else None, force=force, duration_s=duration_s,
-                       tail_s=tail_s, status=status, status_interval_s=status_interval_s, loop_mode=loop_mode)
+                       tail_s=tail_s, status=status, status_interval_s=status_interval_s, loop_mode=loop_mode,
+                       move_to_start=move_to_start)
     import sys
 
     # the engine thread must get the GIL from the capture thread quickly: a frame's goal, or a stop request,
@@ -884,11 +911,14 @@ def parse_robot(text: str) -> list[str]:
 
 
 def replay_live(profile: Profile, recording: str | Path, output: str | Path, *, force: bool = False,
-                depth_topic: str | None = None, status: Callable[[LiveStatus], None] | None = None) -> LiveSummary:
+                depth_topic: str | None = None, status: Callable[[LiveStatus], None] | None = None,
+                move_to_start: bool = False) -> LiveSummary:
     """``follow replay --robot rtde://HOST``: play ``recording`` as a live camera (paced by its stamps) into the
-    live loop on the profile's robot; the arm settles 0.5 s after the last frame, then stops."""
+    live loop on the profile's robot; the arm settles 0.5 s after the last frame, then stops. ``move_to_start``:
+    first move to ``robot.q_start_deg`` (where the offline replay starts the simulated arm)."""
     if not Path(recording).is_file():
         raise ConfigError(f"{recording} does not exist", "give an existing MCAP recording")
     camera = dataclasses.replace(profile.camera, type="mcap", path=str(recording), depth_topic=depth_topic,
                                  realtime=True)
-    return run_live(profile.replace(camera=camera), output, force=force, tail_s=0.5, status=status)
+    return run_live(profile.replace(camera=camera), output, force=force, tail_s=0.5, status=status,
+                    move_to_start=move_to_start)

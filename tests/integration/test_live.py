@@ -245,3 +245,30 @@ def test_record_with_a_reference_robot_and_evaluate_against_it(tmp_path: Path) -
     expected = evaluate(load_trajectory(rec, REFERENCE_POSE_TOPIC), load_trajectory(run, RUN_TCP_TOPIC))
     assert result["samples"] == expected.samples >= ref.t_s.size - 2  # all but the ones past the run's end
     assert result["rmse_3d_mm"] == pytest.approx(expected.rmse_3d_mm)
+
+
+def test_move_to_start_moves_the_arm_before_servoing(tmp_path: Path) -> None:
+    q_start_deg = (20.0, -95.0, 95.0, -90.0, -90.0, 5.0)
+    with FakeUR(free_loopback()) as fake:
+        summary = _json(run_follow("follow", "--robot", f"rtde://{fake.host}", "--duration", "0.5", "--move-to-start",
+                                   "--json", *RTDE_SET, "--set", f"robot.q_start_deg=[{','.join(map(str, q_start_deg))}]"))
+        events = [e for e in fake.events() if e["event"] == "command" and e["name"] != "none"]
+    names = [e["name"] for e in events]
+    assert summary["stopped_by"] == "duration 0.5 s reached"
+    assert names.index("moveJ") < names.index("servoJ")  # the move ends before the loop's first setpoint
+    move = events[names.index("moveJ")]["args"]
+    assert np.allclose(move[0:6], np.deg2rad(q_start_deg), atol=1e-6)
+    assert move[6] == pytest.approx(0.3) and move[7] == pytest.approx(0.5)  # slow: rad/s, rad/s²
+    first_servo = events[names.index("servoJ")]["args"][0:6]
+    assert np.allclose(first_servo, np.deg2rad(q_start_deg), atol=1e-3)  # the session starts at the start joints
+
+
+def test_move_to_start_outside_the_envelope_moves_nothing(tmp_path: Path) -> None:
+    with FakeUR(free_loopback()) as fake:
+        result = run_follow("follow", "--robot", f"rtde://{fake.host}", "--duration", "0.5", "--move-to-start",
+                            *RTDE_SET, "--set", "robot.q_start_deg=[30,-90,0,-90,-90,0]")
+        names = [c for c in fake.commands() if c != "none"]
+    assert result.returncode == 1
+    line = _one_line(result.stderr)
+    assert "outside the workspace box" in line and "safety.workspace" in line
+    assert "moveJ" not in names and "servoJ" not in names

@@ -20,7 +20,7 @@ import struct
 import threading
 import time
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -59,6 +59,36 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 DEFAULT_COMPRESSION_LEVEL = 3  # zstd level per chunk; see bench/recording.py for the size / time trade-off
+DEPTH_FORMATS = ("raw", "rvl")
+COMPRESSED_DEPTH_SUFFIX = "/compressedDepth"  # image_transport's topic for compressed_depth_image_transport
+TRANSPORT_SUFFIXES = (COMPRESSED_DEPTH_SUFFIX, "/compressed")
+# Chunk compression per depth format (measured by bench/recording.py, 512×424 at 30 Hz):
+#   raw: zstd 3 — 200 KB/frame, the best size per CPU ms of the zstd levels on raw millimetres;
+#   rvl: zstd 1 — RVL alone is ≈141 KB/frame (too close to the 150 KB target); zstd 1 over it costs ≈0.5 ms and
+#        gives ≈121 KB, both targets met with margin.
+CHUNK_COMPRESSION: dict[str, tuple[str, int]] = {"raw": ("zstd", DEFAULT_COMPRESSION_LEVEL), "rvl": ("zstd", 1)}
+
+Buffer = bytes | bytearray | memoryview
+
+
+def chunk_compression_for(depth_format: str) -> tuple[str, int]:
+    """(chunk compression, zstd level) a recording of ``depth_format`` is written with."""
+    if depth_format not in CHUNK_COMPRESSION:
+        raise ConfigError(f"depth format {depth_format!r} is unknown", f"use one of: {', '.join(DEPTH_FORMATS)}")
+    return CHUNK_COMPRESSION[depth_format]
+
+
+def compressed_depth_topic(depth_topic: str) -> str:
+    """``/kinect2/sd/image_depth_rect`` → ``/kinect2/sd/image_depth_rect/compressedDepth`` (image_transport)."""
+    return depth_topic.rstrip("/") + COMPRESSED_DEPTH_SUFFIX
+
+
+def base_image_topic(topic: str) -> str:
+    """The image topic under an image_transport topic: ``…/image_depth_rect/compressedDepth`` → ``…/image_depth_rect``."""
+    for suffix in TRANSPORT_SUFFIXES:
+        if topic.endswith(suffix) and len(topic) > len(suffix):
+            return topic[: -len(suffix)]
+    return topic
 
 
 def _os_error_text(exc: OSError) -> str:
@@ -130,22 +160,24 @@ class _MetadataTask:
 
 
 class _ChunkedWriter:
-    """The MCAP writer behind :class:`McapRecorder`: zstd chunks compressed and written by one worker thread.
+    """The MCAP writer behind :class:`McapRecorder`: chunks compressed and written by one worker thread.
 
     The caller appends messages to the open chunk (cheap: CDR bytes into a buffer); a chunk is closed when it
     reaches ``chunk_size`` bytes or its first message is ``flush_interval_s`` old (the worker closes idle chunks
-    too), then compressed at ``level`` and written with its message index, in order, and pushed to the OS.
+    too), then compressed (``compression`` "zstd" at ``level``, or "" for none) and written with its message index,
+    in order, and pushed to the OS.
     At most ``max_pending`` closed chunks wait; beyond that the caller blocks (a slow disk slows capture, it never
     grows memory without bound). A write error is kept and raised by the caller's next call.
     Schema and channel records go into the chunk that first uses them, so every complete chunk is readable alone.
     """
 
     def __init__(self, file: BinaryIO, *, chunk_size: int, level: int, flush_interval_s: float,
-                 max_pending: int = 4) -> None:
+                 max_pending: int = 4, compression: str = "zstd") -> None:
         self._file = file
         self._chunk_size = chunk_size
         self._flush_interval_s = flush_interval_s
-        self._compressor = zstandard.ZstdCompressor(level=level)
+        self._compression = compression
+        self._compressor = zstandard.ZstdCompressor(level=level) if compression == "zstd" else None
         self._lock = threading.Lock()
         self._queue: queue.Queue[_ChunkTask | _MetadataTask | None] = queue.Queue()
         self._slots = threading.Semaphore(max_pending)
@@ -194,8 +226,11 @@ class _ChunkedWriter:
             channel.write(self._chunk)
             return cid
 
-    def add_message(self, channel_id: int, log_ns: int, data: bytes) -> None:
-        """Append one message to the open chunk; close the chunk when it is full or old."""
+    def add_message(self, channel_id: int, log_ns: int, data: Buffer | Sequence[Buffer]) -> None:
+        """Append one message (its bytes, or its bytes in parts: each part is copied once, into the chunk) to the
+        open chunk; close the chunk when it is full or old."""
+        parts: Sequence[Buffer] = (data,) if isinstance(data, (bytes, bytearray, memoryview)) else data
+        size = sum(memoryview(part).nbytes for part in parts)
         self._raise_if_failed()
         now = time.monotonic()
         with self._lock:
@@ -205,7 +240,10 @@ class _ChunkedWriter:
             self._chunk_start_ns = min(self._chunk_start_ns, log_ns)
             self._chunk_end_ns = max(self._chunk_end_ns, log_ns)
             self._chunk_index.setdefault(channel_id, []).append((log_ns, self._chunk.count))
-            Message(channel_id=channel_id, sequence=0, log_time=log_ns, publish_time=log_ns, data=data).write(self._chunk)
+            # a Message record: opcode, length, channel id, sequence, log time, publish time, data
+            self._chunk.write(struct.pack("<BQHIQQ", Opcode.MESSAGE, 22 + size, channel_id, 0, log_ns, log_ns))
+            for part in parts:
+                self._chunk.write(part)
             self._counts[channel_id] += 1
             self._message_count += 1
             self._start_ns = log_ns if self._start_ns is None else min(self._start_ns, log_ns)
@@ -300,8 +338,8 @@ class _ChunkedWriter:
             self._metadata_indexes.append(MetadataIndex(offset=start, length=len(blob), name=task.name))
             self._file.flush()
             return
-        compressed = self._compressor.compress(task.data)
-        Chunk(compression="zstd", data=compressed, message_start_time=task.start_ns, message_end_time=task.end_ns,
+        compressed = self._compressor.compress(task.data) if self._compressor is not None else task.data
+        Chunk(compression=self._compression, data=compressed, message_start_time=task.start_ns, message_end_time=task.end_ns,
               uncompressed_crc=zlib.crc32(task.data), uncompressed_size=len(task.data)).write(rb)
         chunk_start = self._offset
         chunk_blob = _end(rb)
@@ -317,7 +355,7 @@ class _ChunkedWriter:
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=task.start_ns, message_end_time=task.end_ns, chunk_start_offset=chunk_start,
             chunk_length=len(chunk_blob), message_index_offsets=offsets, message_index_length=len(index_blob),
-            compression="zstd", compressed_size=len(compressed), uncompressed_size=len(task.data)))
+            compression=self._compression, compressed_size=len(compressed), uncompressed_size=len(task.data)))
 
     def _write_summary(self) -> None:
         rb = RecordBuilder()
@@ -356,7 +394,7 @@ class _ChunkedWriter:
 
 
 class McapRecorder:
-    """Writes ROS 2 messages to an MCAP file (zstd chunks, flushed at least every ``flush_interval_s``).
+    """Writes ROS 2 messages to an MCAP file (compressed chunks, flushed at least every ``flush_interval_s``).
 
     Compression and disk writes run on a worker thread, so the caller pays only for serialisation; a disk error
     (full disk, lost mount) surfaces as a :class:`RecordingError` from the next call, and what was written before it
@@ -368,11 +406,15 @@ class McapRecorder:
         flush_interval_s: longest time (wall clock, s) a message waits in an unwritten chunk.
         chunk_size: uncompressed bytes after which a chunk is closed.
         compression_level: zstd level of each chunk.
+        compression: chunk compression, ``"zstd"`` or ``"none"`` (see :data:`CHUNK_COMPRESSION` for the choice
+            per depth format).
     """
 
     def __init__(self, path: str | Path, *, force: bool = False, metadata: dict[str, dict[str, str]] | None = None,
                  flush_interval_s: float = 1.0, chunk_size: int = 4 * 1024 * 1024,
-                 compression_level: int = DEFAULT_COMPRESSION_LEVEL) -> None:
+                 compression_level: int = DEFAULT_COMPRESSION_LEVEL, compression: str = "zstd") -> None:
+        if compression not in ("zstd", "none"):
+            raise ConfigError(f"chunk compression {compression!r} is unknown", "use zstd or none")
         self.path = Path(path)
         check_writable(self.path, force)
         try:
@@ -380,7 +422,8 @@ class McapRecorder:
         except OSError as exc:
             raise RecordingError(f"cannot write {self.path}: {_os_error_text(exc)}", "choose a writable -o path") from None
         self._writer = _ChunkedWriter(self._file, chunk_size=chunk_size, level=compression_level,
-                                      flush_interval_s=flush_interval_s)
+                                      flush_interval_s=flush_interval_s,
+                                      compression="" if compression == "none" else compression)
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._closed = False
@@ -417,16 +460,39 @@ class McapRecorder:
         """Write one message, logged at ``stamp_s`` (seconds, the recording's clock)."""
         if self._failed:
             return
+        self.write_cdr(topic, typename, rosmsg.serialize(msg, typename), stamp_s)
+
+    def write_cdr(self, topic: str, typename: str, data: Buffer | Sequence[Buffer], stamp_s: float) -> None:
+        """Write one message already serialised to CDR (its bytes, or its bytes in parts), logged at ``stamp_s``."""
+        if self._failed:
+            return
         ns = max(0, round(stamp_s * 1e9))
-        data = rosmsg.serialize(msg, typename)
         with self._guard():
             self._writer.add_message(self._channel(topic, typename), ns, data)
         self.message_count += 1
 
-    def write_depth(self, frame: DepthFrame, depth_topic: str, info_topic: str) -> None:
-        """Write a depth image and its camera info at the frame's stamp."""
-        self.write(info_topic, rosmsg.CAMERA_INFO, rosmsg.camera_info_msg(frame.info, frame.stamp_s), frame.stamp_s)
-        self.write(depth_topic, rosmsg.IMAGE, rosmsg.image_msg(frame), frame.stamp_s)
+    def write_depth(self, frame: DepthFrame, depth_topic: str, info_topic: str, depth_format: str = "raw") -> None:
+        """Write a depth frame and its camera info at the frame's stamp.
+
+        ``depth_format`` "raw": a ``sensor_msgs/Image`` (16UC1 mm or 32FC1 m) on ``depth_topic``; "rvl": a
+        ``sensor_msgs/CompressedImage`` ``"16UC1; compressedDepth rvl"`` (lossless) on ``depth_topic`` +
+        ``/compressedDepth``, as image_transport names it (millimetre frames only: float depth is a RecordingError).
+        The pixels are copied once, into the chunk.
+        """
+        if self._failed:
+            return
+        self.write_cdr(info_topic, rosmsg.CAMERA_INFO, rosmsg.camera_info_cdr(frame.info, frame.stamp_s), frame.stamp_s)
+        if depth_format == "raw":
+            self.write_cdr(depth_topic, rosmsg.IMAGE, rosmsg.image_cdr_parts(frame), frame.stamp_s)
+        elif depth_format == "rvl":
+            try:
+                parts = rosmsg.compressed_depth_rvl_parts(frame)
+            except ValueError as exc:
+                raise RecordingError(f"cannot record this camera's depth as rvl: {exc}",
+                                     "record with --depth-format raw (camera.depth_format: raw)") from None
+            self.write_cdr(compressed_depth_topic(depth_topic), rosmsg.COMPRESSED_IMAGE, parts, frame.stamp_s)
+        else:
+            raise ConfigError(f"depth format {depth_format!r} is unknown", f"use one of: {', '.join(DEPTH_FORMATS)}")
 
     def write_point(self, topic: str, stamp_s: float, p_m: FloatArray, frame_id: str) -> None:
         """Write a geometry_msgs/PointStamped (metres)."""

@@ -6,13 +6,16 @@ Only plain data crosses this module: numpy arrays, floats (seconds, metres), str
 from __future__ import annotations
 
 import functools
+import struct
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from follow.frames import CameraInfo, DepthFrame, FloatArray
 
 IMAGE = "sensor_msgs/msg/Image"
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 POINT_STAMPED = "geometry_msgs/msg/PointStamped"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
@@ -63,22 +66,116 @@ def stamp_of(msg: Any) -> float:
     return float(msg.header.stamp.sec) + float(msg.header.stamp.nanosec) * 1e-9
 
 
-def image_msg(frame: DepthFrame) -> Any:
-    """sensor_msgs/Image: ``16UC1`` millimetres for integer depth, ``32FC1`` metres for float depth."""
-    t = typestore().types
+def depth_pixels(frame: DepthFrame) -> tuple[NDArray[np.uint16] | NDArray[np.float32], str]:
+    """The frame's depth as stored in ROS, with its encoding: little-endian ``16UC1`` millimetres for integer depth
+    (counts of another unit are rounded to mm), ``32FC1`` metres for float depth. No copy when it is already so."""
     if frame.depth.dtype == np.uint16:
         if abs(frame.depth_unit_m - 0.001) > 1e-12:
             depth = np.clip(np.rint(frame.depth.astype(np.float64) * frame.depth_unit_m * 1000.0), 0, 65535)
-            data = depth.astype("<u2")
+            mm: NDArray[np.uint16] = np.ascontiguousarray(depth.astype("<u2"))
         else:
-            data = frame.depth.astype("<u2", copy=False)
-        encoding, bpp = "16UC1", 2
-    else:
-        data = (frame.depth.astype(np.float32) * np.float32(frame.depth_unit_m)).astype("<f4")
-        encoding, bpp = "32FC1", 4
+            mm = np.ascontiguousarray(frame.depth.astype("<u2", copy=False))
+        return mm, "16UC1"
+    metres: NDArray[np.float32] = np.ascontiguousarray(
+        (frame.depth.astype(np.float32) * np.float32(frame.depth_unit_m)).astype("<f4"))
+    return metres, "32FC1"
+
+
+def image_msg(frame: DepthFrame) -> Any:
+    """sensor_msgs/Image: ``16UC1`` millimetres for integer depth, ``32FC1`` metres for float depth."""
+    t = typestore().types
+    data, encoding = depth_pixels(frame)
     h, w = data.shape
     return t[IMAGE](header=_header(frame.stamp_s, frame.info.frame_id), height=h, width=w, encoding=encoding,
-                    is_bigendian=0, step=w * bpp, data=np.ascontiguousarray(data).view(np.uint8).reshape(-1))
+                    is_bigendian=0, step=w * data.itemsize, data=data.view(np.uint8).reshape(-1))
+
+
+# ---------------------------------------------------------------- CDR written directly (big depth messages)
+# ROS 2 CDR, little endian: a 4-byte encapsulation header, then the fields, each aligned to its size counted from
+# the end of the encapsulation header; a string is uint32 length (with its NUL), the bytes, NUL; a uint8[] is uint32
+# count, the bytes. Byte-identical to rosbags' serialize_cdr for these types (tests assert it).
+_CDR_LE = b"\x00\x01\x00\x00"
+
+CdrParts = tuple[bytes, memoryview]  # the message's bytes before its data array, and the data array itself
+
+
+def _cdr_pad(buf: bytearray, align: int) -> None:
+    buf += b"\x00" * (-(len(buf) - len(_CDR_LE)) % align)
+
+
+def _cdr_string(buf: bytearray, text: str) -> None:
+    raw = text.encode()
+    _cdr_pad(buf, 4)
+    buf += struct.pack("<I", len(raw) + 1) + raw + b"\x00"
+
+
+def _cdr_header(stamp_s: float, frame_id: str) -> bytearray:
+    ns = round(stamp_s * 1e9)
+    buf = bytearray(_CDR_LE)
+    buf += struct.pack("<iI", ns // 1_000_000_000, ns % 1_000_000_000)
+    _cdr_string(buf, frame_id)
+    return buf
+
+
+def _cdr_byte_array(buf: bytearray, n_bytes: int) -> bytes:
+    _cdr_pad(buf, 4)
+    buf += struct.pack("<I", n_bytes)
+    return bytes(buf)
+
+
+def image_cdr_parts(frame: DepthFrame) -> CdrParts:
+    """sensor_msgs/Image CDR of a depth frame (as :func:`image_msg`) in two parts; the pixels are not copied."""
+    data, encoding = depth_pixels(frame)
+    h, w = data.shape
+    buf = _cdr_header(frame.stamp_s, frame.info.frame_id)
+    _cdr_pad(buf, 4)
+    buf += struct.pack("<II", h, w)
+    _cdr_string(buf, encoding)
+    buf += b"\x00"  # is_bigendian
+    _cdr_pad(buf, 4)
+    buf += struct.pack("<I", w * data.itemsize)
+    return _cdr_byte_array(buf, data.nbytes), memoryview(data.view(np.uint8).reshape(-1).data)
+
+
+def compressed_image_cdr_parts(stamp_s: float, frame_id: str, fmt: str,
+                               data: NDArray[np.uint8] | bytes) -> CdrParts:
+    """sensor_msgs/CompressedImage CDR in two parts (the ``data`` bytes are not copied)."""
+    view = memoryview(data.data if isinstance(data, np.ndarray) else data).cast("B")
+    buf = _cdr_header(stamp_s, frame_id)
+    _cdr_string(buf, fmt)
+    return _cdr_byte_array(buf, view.nbytes), view
+
+
+def compressed_depth_rvl_parts(frame: DepthFrame) -> CdrParts:
+    """sensor_msgs/CompressedImage ``"16UC1; compressedDepth rvl"`` CDR of an integer depth frame (millimetres).
+
+    Lossless for millimetre frames; ValueError for float (32FC1) depth, which compressedDepth would quantise.
+    """
+    from follow import depth_codecs  # numba: imported only when depth is coded
+
+    data, encoding = depth_pixels(frame)
+    if encoding != "16UC1":
+        raise ValueError("rvl stores 16-bit millimetres; this frame holds float metres (32FC1), which "
+                         "compressedDepth can only store quantised (lossy)")
+    payload = depth_codecs.compressed_depth_rvl(data.astype(np.uint16, copy=False))
+    return compressed_image_cdr_parts(frame.stamp_s, frame.info.frame_id, depth_codecs.RVL_FORMAT_16UC1, payload)
+
+
+def join_parts(parts: CdrParts) -> bytes:
+    """The message bytes of :data:`CdrParts` (one copy)."""
+    return b"".join(parts)
+
+
+@functools.lru_cache(maxsize=16)
+def _camera_info_cdr_template(info: CameraInfo) -> bytes:
+    return serialize(camera_info_msg(info, 0.0), CAMERA_INFO)
+
+
+def camera_info_cdr(info: CameraInfo, stamp_s: float) -> bytes:
+    """CDR of :func:`camera_info_msg` (serialised once per intrinsics; only the stamp changes per frame)."""
+    ns = round(stamp_s * 1e9)
+    template = _camera_info_cdr_template(info)
+    return template[:4] + struct.pack("<iI", ns // 1_000_000_000, ns % 1_000_000_000) + template[12:]
 
 
 def camera_info_msg(info: CameraInfo, stamp_s: float) -> Any:
@@ -176,6 +273,43 @@ def depth_from_image(msg: Any) -> tuple[np.ndarray, float]:
     depth = np.ascontiguousarray(rows).view(dtype).reshape(h, w)
     native = depth.astype(np.uint16 if bpp == 2 else np.float32)
     return native, unit
+
+
+def _png16(data: bytes) -> NDArray[np.generic]:
+    """The pixels of a single-channel PNG (16-bit grey comes back as uint16, exactly)."""
+    import io
+
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(io.BytesIO(data)) as image:
+            if image.format != "PNG":
+                raise ValueError(f"the payload is a {image.format} image, not a PNG")
+            if image.mode not in ("I;16", "I;16B", "I;16L", "I"):
+                raise ValueError(f"the PNG is {image.mode}, not 16-bit grey depth")
+            return np.asarray(image)
+    except (UnidentifiedImageError, OSError, SyntaxError) as exc:
+        raise ValueError(f"the PNG cannot be decoded ({type(exc).__name__}: {exc})") from None
+
+
+def depth_from_compressed(msg: Any) -> tuple[np.ndarray, float]:
+    """Depth array and its unit (m per count) from a sensor_msgs/CompressedImage of depth.
+
+    Formats: ``"16UC1; compressedDepth rvl"`` / ``"… png"`` (and older ``"…; compressedDepth"``), ``32FC1``
+    compressedDepth (quantised inverse depth → float32 metres), plain 16-bit ``png``. ValueError otherwise or for
+    a corrupt payload.
+    """
+    from follow import depth_codecs  # numba: imported only when depth is coded
+
+    data = msg.data if isinstance(msg.data, (bytes, bytearray)) else np.asarray(msg.data, dtype=np.uint8)
+    return depth_codecs.decode_compressed_depth(str(msg.format), data, _png16)
+
+
+def depth_from_message(msg: Any, typename: str) -> tuple[np.ndarray, float]:
+    """Depth and unit from a depth Image or CompressedImage message (``typename`` says which)."""
+    if typename == COMPRESSED_IMAGE:
+        return depth_from_compressed(msg)
+    return depth_from_image(msg)
 
 
 def camera_info_from_msg(msg: Any) -> CameraInfo:

@@ -80,7 +80,8 @@ class CyclicTest:
 
 
 def parse_cyclictest(text: str, period_us: int) -> Floor | None:
-    """Histogram lines ``<µs> <count>`` and the ``# Max Latencies`` / ``# Total`` lines → :class:`Floor`."""
+    """Histogram lines ``<µs> <count>`` and the ``# Total`` / ``# Max Latencies`` / ``# Histogram Overflows`` lines
+    of a one-thread ``cyclictest -q -h N`` → :class:`Floor` (late: wake-ups more than ``period_us`` µs late)."""
     late, total, max_us = 0, 0, None
     for line in text.splitlines():
         parts = line.split()
@@ -88,6 +89,8 @@ def parse_cyclictest(text: str, period_us: int) -> Floor | None:
             total = int(parts[2])
         elif line.startswith("# Max Latencies:") and len(parts) >= 4:
             max_us = int(parts[3])
+        elif line.startswith("# Histogram Overflows:") and len(parts) >= 4:
+            late += int(parts[3])  # later than the whole histogram: late too
         elif len(parts) == 2 and parts[0].isdigit() and parts[1].isdigit() and int(parts[0]) > period_us:
             late += int(parts[1])
     return None if max_us is None else Floor(total, late, max_us / 1e3)

@@ -103,6 +103,8 @@ def follow_cmd(
     scenario: Annotated[str | None, typer.Option("--scenario", help="Synthetic scenario.")] = None,
     move_to_start: Annotated[bool, typer.Option(
         "--move-to-start", help="First move the arm to robot.q_start_deg (slow moveJ, checked against the envelope).")] = False,
+    record_depth: Annotated[bool, typer.Option(
+        "--record-depth/--no-record-depth", help="With --record: keep the camera frames in the run too (replayable).")] = True,
     profile: ProfileOpt = "robust",
     overrides: SetOpt = None,
     force: ForceOpt = False,
@@ -119,7 +121,8 @@ def follow_cmd(
         extra.append(f"camera.scenario={scenario}")
     prof = resolve_profile(profile, overrides, extra)
     with live_panel(not as_json) as status:
-        summary = run_live(prof, record, force=force, duration_s=duration, status=status, move_to_start=move_to_start)
+        summary = run_live(prof, record, force=force, duration_s=duration, status=status, move_to_start=move_to_start,
+                           record_depth=record_depth)
     finish(summary, as_json, f"Follow with {prof.name}")
 
 

@@ -343,9 +343,11 @@ class SyntheticClock:
             k += 1
 
 
-def _capture(frames: Iterator[DepthFrame], slot: LatestFrame, stop: threading.Event, pacer: Any) -> None:
+def _capture(frames: Iterator[DepthFrame], slot: LatestFrame, stop: threading.Event, pacer: Any,
+             keep: Callable[[DepthFrame], None] | None = None) -> None:
     """The capture thread: frames into the slot, paced at their stamps by ``pacer`` for a recording (a
-    :class:`follow.record.RealtimePacer`; devices and the synthetic clock deliver at their own rate)."""
+    :class:`follow.record.RealtimePacer`; devices and the synthetic clock deliver at their own rate); each frame
+    handed to the engine then goes to ``keep`` (the run file's depth topics) — a failure there ends the stream."""
     error: BaseException | None = None
     admit = getattr(pacer, "admit", None)
     try:
@@ -355,6 +357,8 @@ def _capture(frames: Iterator[DepthFrame], slot: LatestFrame, stop: threading.Ev
             if admit is not None and not admit(frame.stamp_s):
                 continue
             slot.put(frame, time.monotonic())
+            if keep is not None:
+                keep(frame)
     except BaseException as exc:  # handed to the engine, which stops the robot and raises it
         error = exc
     finally:
@@ -499,9 +503,10 @@ class _Session:
 
     def __init__(self, profile: Profile, output: Path | None, *, force: bool, duration_s: float | None,
                  tail_s: float, status: Callable[[LiveStatus], None] | None, status_interval_s: float,
-                 loop_mode: str, move_to_start: bool = False) -> None:
+                 loop_mode: str, move_to_start: bool = False, record_depth: bool = True) -> None:
         self.profile = profile
         self.move_to_start = move_to_start
+        self.record_depth = record_depth
         self.output = output
         self.force = force
         self.duration_s = duration_s
@@ -617,6 +622,12 @@ class _Session:
             self.status_cb(st)
 
     # ------------------------------------------------------------------ the session
+    def keep_frame(self, frame: DepthFrame) -> None:
+        """Write a camera frame into the run (capture thread; the recorder is thread-safe)."""
+        if self.run is not None:
+            cam = self.profile.camera
+            self.run.depth(frame, cam.depth_topic_name, cam.info_topic_name)
+
     def run_session(self) -> LiveSummary:
         from follow.cameras import open_camera
         from follow.recording import check_writable
@@ -649,7 +660,10 @@ class _Session:
                     warm_serialization()
                     self.run = RunLog(self.output, profile.to_yaml(), force=self.force,
                                       camera_frame=camera.info.frame_id,
-                                      source=f"live {camera_description(profile.camera)} → {self.summary.robot}")
+                                      source=f"live {camera_description(profile.camera)} → {self.summary.robot}",
+                                      depth_format=profile.camera.depth_format if self.record_depth else None)
+                    if self.record_depth:
+                        self.keep_frame(first)
                 spec = loop_spec(profile, self.move_to_start)
                 loop = ControlLoop(spec, mode="process" if self.loop_mode == "process" else "thread")
                 info = loop.start()
@@ -666,7 +680,8 @@ class _Session:
                     from follow.record import RealtimePacer
 
                     self.pacer = RealtimePacer(1.0 / profile.camera.fps_hz)
-                capture = threading.Thread(target=_capture, args=(frames, slot, stop_capture, self.pacer),
+                keep = self.keep_frame if self.run is not None and self.record_depth else None
+                capture = threading.Thread(target=_capture, args=(frames, slot, stop_capture, self.pacer, keep),
                                            name="follow-capture", daemon=True)
                 capture.start()
                 t0 = time.monotonic()
@@ -844,7 +859,7 @@ def _stop_loop(loop: ControlLoop) -> LoopResult:
 def run_live(profile: Profile, output: str | Path | None = None, *, force: bool = False,
              duration_s: float | None = None, tail_s: float = 0.0,
              status: Callable[[LiveStatus], None] | None = None, status_interval_s: float = 0.25,
-             loop_mode: str = "process", move_to_start: bool = False) -> LiveSummary:
+             loop_mode: str = "process", move_to_start: bool = False, record_depth: bool = True) -> LiveSummary:
     """Follow the profile's camera with the profile's robot in real time; write the run to ``output`` (optional).
 
     Args:
@@ -857,6 +872,8 @@ def run_live(profile: Profile, output: str | Path | None = None, *, force: bool 
         loop_mode: ``process`` (default: the loop has its own interpreter) or ``thread``.
         move_to_start: first move the arm to ``robot.q_start_deg`` (a slow moveJ, after checking those joints
             against the envelope), so a session starts where its profile says; otherwise it starts where the arm is.
+        record_depth: the run file also keeps every camera frame the engine was given (``camera.depth_format``, on
+            ``camera.depth_topic_name``), so ``follow replay`` can rerun the session offline through any profile.
 
     Returns:
         The :class:`LiveSummary`; ``interrupted`` is set when Ctrl-C ended it.
@@ -872,7 +889,7 @@ def run_live(profile: Profile, output: str | Path | None = None, *, force: bool 
         raise ConfigError(f"--duration {duration_s!r} must be positive", "give the session length in seconds")
     session = _Session(profile, Path(output) if output is not None else None, force=force, duration_s=duration_s,
                        tail_s=tail_s, status=status, status_interval_s=status_interval_s, loop_mode=loop_mode,
-                       move_to_start=move_to_start)
+                       move_to_start=move_to_start, record_depth=record_depth)
     import sys
 
     # the engine thread must get the GIL from the capture thread quickly: a frame's goal, or a stop request,

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from follow.frames import FloatArray
-from follow.recording import McapRecorder, session_metadata
+from follow.frames import DepthFrame, FloatArray
+from follow.recording import McapRecorder, chunk_compression_for, session_metadata
 
 TARGET_TOPIC = "/follow/target"
 RAW_NEAREST_TOPIC = "/follow/raw_nearest"
@@ -22,10 +22,25 @@ class RunLog:
     """Writes a run: targets (camera frame), goals and TCP poses (base frame), joints, timings, safety events."""
 
     def __init__(self, path: str | Path, profile_yaml: str, *, force: bool, camera_frame: str,
-                 source: str = "") -> None:
-        self.recorder = McapRecorder(path, force=force,
-                                     metadata=session_metadata("run", profile_yaml, {"source": source}))
+                 source: str = "", depth_format: str | None = None) -> None:
+        """``depth_format``: the run also carries the camera's depth frames in this format ("raw" | "rvl", see
+        :meth:`depth`), its chunks compressed as a recording of that format; None: run topics only."""
+        extra = {"source": source}
+        compression, level = chunk_compression_for(depth_format or "raw")
+        if depth_format is not None:
+            extra["depth_format"] = depth_format
+        self.recorder = McapRecorder(path, force=force, metadata=session_metadata("run", profile_yaml, extra),
+                                     compression=compression, compression_level=level)
         self.camera_frame = camera_frame
+        self.depth_format = depth_format
+        self.depth_frames = 0
+
+    def depth(self, frame: DepthFrame, depth_topic: str, info_topic: str) -> None:
+        """A camera frame as a recording stores it (so the run replays like one); needs ``depth_format``."""
+        if self.depth_format is None:
+            raise ValueError("this run was opened without a depth format")
+        self.recorder.write_depth(frame, depth_topic, info_topic, self.depth_format)
+        self.depth_frames += 1
 
     @property
     def path(self) -> Path:

@@ -272,3 +272,37 @@ def test_move_to_start_outside_the_envelope_moves_nothing(tmp_path: Path) -> Non
     line = _one_line(result.stderr)
     assert "outside the workspace box" in line and "safety.workspace" in line
     assert "moveJ" not in names and "servoJ" not in names
+
+
+@pytest.mark.parametrize("depth_format", ["raw", "rvl"])
+def test_a_live_run_keeps_its_camera_frames_and_replays_offline(tmp_path: Path, depth_format: str) -> None:
+    run = tmp_path / "live.mcap"
+    summary = _json(run_follow("follow", "--robot", "sim", "--scenario", "lissajous", "--duration", "1.5",
+                               "--record", str(run), "--json", "--set", f"camera.depth_format={depth_format}"))
+    index = index_mcap(run)
+    depth_topic = "/kinect2/sd/image_depth_rect" + ("/compressedDepth" if depth_format == "rvl" else "")
+    kept = index.counts[depth_topic]
+    # every frame captured: the first (the warm-up frame), those the engine took, and the one or two that arrived
+    # while it was busy or stopping (overwritten in its one-frame slot); the camera info beside each
+    assert summary["frames"] + 1 <= kept <= summary["frames"] + 4
+    assert index.counts["/kinect2/sd/camera_info"] == kept
+    assert read_metadata(run)["follow"]["depth_format"] == depth_format
+    # the live session reruns offline: the same frames give the same targets through the same profile
+    rerun = tmp_path / "rerun.mcap"
+    replayed = json.loads(run_cli("replay", str(run), "-o", str(rerun), "--profile", "robust", "--json").stdout)
+    assert replayed["frames"] == kept
+    live_targets = {round(t, 6): m.point for _, _, t, m in iter_messages(run, {"/follow/target"})}
+    offline = {round(t, 6): m.point for _, _, t, m in iter_messages(rerun, {"/follow/target"})}
+    common = sorted(set(live_targets) & set(offline))
+    assert len(common) >= summary["targets"] - 1
+    for t in common:
+        a, b = live_targets[t], offline[t]
+        assert np.allclose([a.x, a.y, a.z], [b.x, b.y, b.z], atol=1e-9)
+
+
+def test_no_record_depth_keeps_the_run_topics_only(tmp_path: Path) -> None:
+    run = tmp_path / "live.mcap"
+    _json(run_follow("follow", "--robot", "sim", "--duration", "1", "--record", str(run), "--json",
+                     "--no-record-depth"))
+    topics = set(index_mcap(run).counts)
+    assert "/follow/target" in topics and not any(t.startswith("/kinect2") for t in topics)

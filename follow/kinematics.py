@@ -9,18 +9,46 @@ DH convention (standard, as UR publishes it): ``A_i = Rz(θ_i) · Tz(d_i) · Tx(
 A_1 ⋯ A_6``. All six models share α = (90°, 0, 0, 90°, −90°, 0), a₁ = d₂ = d₃ = a₄ = a₅ = a₆ = 0, which is what
 the closed-form IK relies on (three parallel middle axes, non-spherical wrist: up to 8 solutions).
 
-The kernels are numba-compiled (``cache=True``: compiled once per machine, then loaded). :func:`warm_up` compiles
-them eagerly so that no JIT time lands in a latency figure. FK, Jacobian and IK each take about a microsecond per
-call from Python (``bench/planning.py`` measures them against numpy and pinocchio).
+Who computes what (``bench/planning.py`` measures each against its alternatives in one run):
+
+- :meth:`URModel.fk` and :meth:`URModel.jacobian` run on **pinocchio**: a pinocchio model built from the same DH
+  table (:meth:`URModel.to_pinocchio`), ``forwardKinematics`` + ``updateFramePlacement`` for the flange pose and
+  ``computeFrameJacobian(..., LOCAL_WORLD_ALIGNED)`` for the Jacobian (base-frame linear velocity of the flange
+  origin and base-frame angular velocity — the convention of the DH kernels, equal to them within 1e-12). From
+  Python that is about 1 µs a call against about 4 µs for our numba kernels.
+- The closed-form IK (all 8 branches, joint limits, nearest branch) and the condition number are our numba kernels
+  (``cache=True``: compiled once per machine, then loaded); pinocchio has no closed-form IK for this arm.
+- The numba FK and Jacobian kernels (:func:`fk_numba`, :func:`jacobian_numba`) are no longer on any run-time path —
+  no nopython code calls them. They stay as the independent implementation of the DH product that the tests
+  compare pinocchio against and that the bench times.
+
+Concurrency. The module's models (:data:`UR5`, …) are shared by the perception and control threads and copied into
+spawned processes. The pinocchio ``Model`` is read-only and shared; a pinocchio ``Data`` is mutable scratch, so no
+two calls that overlap in time may use the same one. Each URModel keeps a pool of ``Data`` in a
+``collections.deque``: a call pops one (or creates one when the pool is empty), computes, and appends it back.
+``deque.append``/``deque.pop`` are documented as thread-safe, so concurrent calls — in threads, or interleaved by
+anything else — each hold their own ``Data``, and the pool grows to the largest number of calls ever in flight at
+once (a few). This is re-entrancy by ordinary data structures, not thread handling: the module starts, names and
+tracks no threads, which is why it can stay in the pure layer (``threading.local`` would put a thread primitive in
+it; a ``ContextVar`` would not be safe, because ``asyncio.to_thread`` runs a copy of the caller's context — the same
+objects — in another thread). The pinocchio objects are built on a model's first FK or Jacobian call and are never
+pickled: a URModel pickles as its DH table and limits (:meth:`URModel.__reduce__`) and rebuilds them lazily in
+the process that unpickles it.
+
+:func:`warm_up` loads the numba kernels and builds the pinocchio objects eagerly, so that neither JIT nor set-up
+time lands in a latency figure.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections import deque
+from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numba
 import numpy as np
+import pinocchio as pin
 
 from follow.errors import ConfigError
 from follow.frames import FloatArray
@@ -209,6 +237,54 @@ def _ik_nearest_kernel(d: FloatArray, a: FloatArray, lo: FloatArray, hi: FloatAr
     return sol[best].copy(), True
 
 
+# ---------------------------------------------------------------- pinocchio at run time
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class _PinocchioKinematics:
+    """One arm's pinocchio model (shared, read-only), its flange frame and a pool of scratch ``Data``.
+
+    Every call borrows a ``Data`` from the pool for its whole duration, so calls that overlap in time never share
+    one (see the module docstring); a new one is created only when every pooled ``Data`` is in use.
+    """
+
+    __slots__ = ("_free", "frame_id", "model")
+
+    def __init__(self, model: Any, data: Any) -> None:
+        self.model = model
+        self.frame_id: int = model.getFrameId("tool0")
+        self._free: deque[Any] = deque([data])
+
+    def _borrow(self) -> Any:
+        try:
+            return self._free.pop()
+        except IndexError:
+            return self.model.createData()
+
+    def fk(self, q_rad: FloatArray) -> FloatArray:
+        """Flange pose (4, 4) for joints ``q_rad`` (6,) float64, m."""
+        data = self._borrow()
+        try:
+            pin.forwardKinematics(self.model, data, q_rad)
+            T: FloatArray = pin.updateFramePlacement(self.model, data, self.frame_id).homogeneous
+        finally:
+            self._free.append(data)
+        return T
+
+    def jacobian(self, q_rad: FloatArray) -> FloatArray:
+        """Flange Jacobian (6, 6), base-frame linear (m/rad) then angular (rad/rad) rows, C-contiguous."""
+        data = self._borrow()
+        try:
+            J = pin.computeFrameJacobian(self.model, data, q_rad, self.frame_id, _LWA)
+        finally:
+            self._free.append(data)
+        return np.ascontiguousarray(J)
+
+    def pool_size(self) -> int:
+        """How many ``Data`` the pool holds now (all of them while no call is in flight)."""
+        return len(self._free)
+
+
 # ---------------------------------------------------------------- models
 @dataclass(frozen=True)
 class URModel:
@@ -246,6 +322,18 @@ class URModel:
             arr.setflags(write=False)
             object.__setattr__(self, attr, arr)
 
+    def __reduce__(self) -> tuple[type[URModel], tuple[Any, ...]]:
+        """Pickle as the constructor's arguments: the pinocchio objects stay behind and are rebuilt on first use."""
+        return URModel, tuple(getattr(self, f.name) for f in fields(self) if f.init)
+
+    def _pinocchio(self) -> _PinocchioKinematics:
+        """The pinocchio objects (in ``__dict__``, outside the dataclass fields), built on first use; when two
+        threads race here, ``dict.setdefault`` keeps the first one stored and both use it."""
+        kin: _PinocchioKinematics | None = self.__dict__.get("_pin")
+        if kin is None:
+            kin = self.__dict__.setdefault("_pin", _PinocchioKinematics(*self.to_pinocchio()))
+        return kin
+
     @property
     def q_min(self) -> FloatArray:
         """Lower joint limits (6,), rad (read-only)."""
@@ -263,13 +351,17 @@ class URModel:
                        tuple(map(float, q_max_rad)), self.max_joint_speed_rad_s, self.reach_m)
 
     def fk(self, q_rad: FloatArray) -> FloatArray:
-        """Flange pose ``T_base_tool`` (4, 4) in the controller's base frame, metres, for joints ``q_rad`` (6,)."""
-        return _fk_kernel(self._d, self._a, self._alpha, np.asarray(q_rad, dtype=np.float64))  # type: ignore[no-any-return]
+        """Flange pose ``T_base_tool`` (4, 4) in the controller's base frame, metres, for joints ``q_rad`` (6,), rad.
+
+        A new float64 C-contiguous array each call (pinocchio; safe to call from several threads at once).
+        """
+        return self._pinocchio().fk(np.asarray(q_rad, dtype=np.float64))
 
     def jacobian(self, q_rad: FloatArray) -> FloatArray:
-        """Geometric Jacobian (6, 6) in the base frame: rows 0–2 flange linear velocity (m/s per rad/s),
-        rows 3–5 angular velocity (rad/s per rad/s)."""
-        return _jacobian_kernel(self._d, self._a, self._alpha, np.asarray(q_rad, dtype=np.float64))  # type: ignore[no-any-return]
+        """Geometric Jacobian (6, 6) of the flange in the base frame: rows 0–2 flange-origin linear velocity
+        (m/s per rad/s), rows 3–5 angular velocity (rad/s per rad/s). A new float64 C-contiguous array each call
+        (pinocchio, ``LOCAL_WORLD_ALIGNED``; safe to call from several threads at once)."""
+        return self._pinocchio().jacobian(np.asarray(q_rad, dtype=np.float64))
 
     def ik(self, T_base_tool: FloatArray, q_ref_rad: FloatArray | None = None) -> FloatArray:
         """Every closed-form solution (n, 6), n ≤ 8, inside the joint limits, rad.
@@ -295,29 +387,32 @@ class URModel:
         return bool(np.all(q >= self._lo + margin_rad) and np.all(q <= self._hi - margin_rad))
 
     def to_pinocchio(self) -> tuple[object, object]:
-        """A pinocchio ``(model, data)`` built from the same DH table; its frame ``"tool0"`` is the flange."""
-        import pinocchio as pin
+        """A new pinocchio ``(model, data)`` built from the same DH table; its frame ``"tool0"`` is the flange.
 
+        Joint i is a revolute z joint at the placement ``Tz(d) Tx(a) Rx(α)`` of link i−1, so that
+        ``oMi = A_1 ⋯ A_i``; the flange frame sits at link 6's placement.
+        """
         model = pin.Model()
         parent = 0
         placement = pin.SE3.Identity()
         for i in range(6):
             parent = model.addJoint(parent, pin.JointModelRZ(), placement, f"joint{i + 1}")
             model.appendBodyToJoint(parent, pin.Inertia.Zero(), pin.SE3.Identity())
-            placement = _dh_se3(pin, self.d_m[i], self.a_m[i], self.alpha_rad[i])
+            placement = _dh_se3(self.d_m[i], self.a_m[i], self.alpha_rad[i])
         model.lowerPositionLimit = self._lo.copy()
         model.upperPositionLimit = self._hi.copy()
         model.addFrame(pin.Frame("tool0", parent, 0, placement, pin.FrameType.OP_FRAME))
         return model, model.createData()
 
 
-def _dh_se3(pin: object, d: float, a: float, alpha: float) -> object:
+def _dh_se3(d: float, a: float, alpha: float) -> Any:
+    """``Tz(d) Tx(a) Rx(α)`` as a pinocchio SE3 (the z rotation is the joint's)."""
     T = np.eye(4)
     T[2, 3] = d
     T[0, 3] = a
     c, s = math.cos(alpha), math.sin(alpha)
     T[1:3, 1:3] = [[c, -s], [s, c]]
-    return pin.SE3(T)  # type: ignore[attr-defined]
+    return pin.SE3(T)
 
 
 # Published UR DH parameters (d, a in metres); speeds from UR's data sheets.
@@ -373,11 +468,23 @@ def manipulability_condition(J: FloatArray) -> float:
     return float(_cond_kernel(np.ascontiguousarray(J, dtype=np.float64)))
 
 
-def warm_up() -> None:
-    """Compile (or load from cache) every kernel now, so that no JIT time lands in a timed loop."""
+def fk_numba(model: URModel, q_rad: FloatArray) -> FloatArray:
+    """:meth:`URModel.fk` computed by our numba DH kernel instead of pinocchio: the independent reference the tests
+    compare pinocchio with, and an alternative the bench times. Not used at run time."""
+    return _fk_kernel(model._d, model._a, model._alpha, np.asarray(q_rad, dtype=np.float64))  # type: ignore[no-any-return]
+
+
+def jacobian_numba(model: URModel, q_rad: FloatArray) -> FloatArray:
+    """:meth:`URModel.jacobian` computed by our numba DH kernel instead of pinocchio (reference and bench only)."""
+    return _jacobian_kernel(model._d, model._a, model._alpha, np.asarray(q_rad, dtype=np.float64))  # type: ignore[no-any-return]
+
+
+def warm_up(*models: URModel) -> None:
+    """Load (or compile) the run-time numba kernels and build the pinocchio objects of ``models`` (default:
+    :data:`UR5`) now, so that neither JIT nor set-up time lands in a timed loop."""
     q = np.array([0.1, -1.2, 1.3, -1.5, -1.4, 0.2])
-    T = UR5.fk(q)
-    UR5.jacobian(q)
-    UR5.ik(T, q)
-    UR5.ik_nearest(T, q)
-    manipulability_condition(UR5.jacobian(q))
+    for model in models or (UR5,):
+        T = model.fk(q)
+        model.ik(T, q)
+        model.ik_nearest(T, q)
+        manipulability_condition(model.jacobian(q))

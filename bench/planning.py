@@ -1,6 +1,10 @@
-"""Kinematics and planning benchmarks: FK / Jacobian (numba vs numpy vs pinocchio), IK, planner and envelope cycles.
+"""Kinematics and planning benchmarks: FK / Jacobian (pinocchio, used, vs our numba kernels vs numpy), IK, planner and
+envelope cycles.
 
-Every figure is µs per call (median, p95) over many calls after a warm-up (numba's JIT and caches excluded).
+Every figure is µs per call (median, p95) over many calls after a warm-up (numba's JIT and caches excluded). The FK
+and Jacobian ratios are against ``URModel.fk`` / ``URModel.jacobian`` (pinocchio behind a pool of scratch Data, the
+run-time path) measured in the same run; "pinocchio bare" is the same library call on one Data with no pool and no
+input conversion, i.e. what the wrapper costs.
 """
 
 from __future__ import annotations
@@ -10,10 +14,11 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+import pinocchio as pin
 from rich.console import Console
 from rich.table import Table
 
-from follow.kinematics import UR5, warm_up
+from follow.kinematics import UR5, fk_numba, jacobian_numba, warm_up
 from follow.planning import make_planner
 from follow.profile import PlannerConfig, RobotConfig, SafetyConfig
 from follow.safety import SafetyEnvelope
@@ -37,13 +42,29 @@ def _time_us(fn: Callable[[], object], n: int, repeat: int = 7) -> tuple[float, 
     return float(np.median(arr)), float(np.percentile(arr, 95))
 
 
+def _dh_numpy(th: float, d: float, a: float, al: float) -> np.ndarray:
+    ct, st, ca, sa = math.cos(th), math.sin(th), math.cos(al), math.sin(al)
+    return np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]])
+
+
 def _fk_numpy(q: np.ndarray) -> np.ndarray:
-    """The same DH product in plain numpy (the alternative the numba kernel replaces)."""
+    """The same DH product in plain numpy."""
     T = np.eye(4)
     for th, d, a, al in zip(q, UR5.d_m, UR5.a_m, UR5.alpha_rad, strict=True):
-        ct, st, ca, sa = math.cos(th), math.sin(th), math.cos(al), math.sin(al)
-        T = T @ np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]])
+        T = T @ _dh_numpy(th, d, a, al)
     return T
+
+
+def _jacobian_numpy(q: np.ndarray) -> np.ndarray:
+    """The geometric Jacobian (base frame, linear then angular rows) in plain numpy."""
+    T = np.eye(4)
+    origins, axes = [T[:3, 3].copy()], [T[:3, 2].copy()]
+    for th, d, a, al in zip(q, UR5.d_m, UR5.a_m, UR5.alpha_rad, strict=True):
+        T = T @ _dh_numpy(th, d, a, al)
+        origins.append(T[:3, 3].copy())
+        axes.append(T[:3, 2].copy())
+    z, o = np.array(axes[:6]), np.array(origins[:6])
+    return np.vstack([np.cross(z, origins[6] - o).T, z.T])
 
 
 def main() -> None:
@@ -59,31 +80,28 @@ def main() -> None:
         return i[0]
 
     rows: list[tuple[str, float, float, str]] = []
-    fk_nb = _time_us(lambda: UR5.fk(qs[nxt()]), 5000)
-    fk_np = _time_us(lambda: _fk_numpy(qs[nxt()]), 2000)
-    rows += [("FK (numba, used)", *fk_nb, "1.00×"), ("FK (numpy)", *fk_np, f"{fk_np[0] / fk_nb[0]:.2f}×")]
-    try:
-        import pinocchio as pin
+    pm, pd = UR5.to_pinocchio()
+    fid = pm.getFrameId("tool0")  # type: ignore[attr-defined]
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
-        pm, pd = UR5.to_pinocchio()
-        fid = pm.getFrameId("tool0")  # type: ignore[attr-defined]
+    def fk_pin_bare() -> object:
+        pin.forwardKinematics(pm, pd, qs[nxt()])
+        return pin.updateFramePlacement(pm, pd, fid).homogeneous
 
-        def fk_pin() -> object:
-            pin.framesForwardKinematics(pm, pd, qs[nxt()])
-            return pd.oMf[fid].homogeneous  # type: ignore[attr-defined]
+    def jac_pin_bare() -> object:
+        return pin.computeFrameJacobian(pm, pd, qs[nxt()], fid, lwa)
 
-        def jac_pin() -> object:
-            return pin.computeFrameJacobian(pm, pd, qs[nxt()], fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-
-        fk_p = _time_us(fk_pin, 5000)
-        rows.append(("FK (pinocchio from Python)", *fk_p, f"{fk_p[0] / fk_nb[0]:.2f}×"))
-    except ImportError:
-        jac_pin = None  # type: ignore[assignment]
-    jac_nb = _time_us(lambda: UR5.jacobian(qs[nxt()]), 5000)
-    rows.append(("Jacobian (numba, used)", *jac_nb, "1.00×"))
-    if jac_pin is not None:
-        jp = _time_us(jac_pin, 5000)
-        rows.append(("Jacobian (pinocchio from Python)", *jp, f"{jp[0] / jac_nb[0]:.2f}×"))
+    for what, used, bare, nb, npy in (
+            ("FK", lambda: UR5.fk(qs[nxt()]), fk_pin_bare, lambda: fk_numba(UR5, qs[nxt()]),
+             lambda: _fk_numpy(qs[nxt()])),
+            ("Jacobian", lambda: UR5.jacobian(qs[nxt()]), jac_pin_bare, lambda: jacobian_numba(UR5, qs[nxt()]),
+             lambda: _jacobian_numpy(qs[nxt()]))):
+        ref = _time_us(used, 5000)
+        rows.append((f"{what}: URModel (pinocchio + Data pool, used)", *ref, "1.00×"))
+        for label, fn, n in (("pinocchio bare (one Data, no pool)", bare, 5000), ("numba kernel", nb, 5000),
+                             ("numpy", npy, 2000)):
+            t = _time_us(fn, n)
+            rows.append((f"{what}: {label}", *t, f"{t[0] / ref[0]:.2f}×"))
     ik = _time_us(lambda: UR5.ik(Ts[nxt()]), 5000)
     rows.append(("IK, all 8 branches", *ik, "target ≤ 50 µs"))
     rows.append(("IK nearest", *_time_us(lambda: UR5.ik_nearest(Ts[nxt()], Q0), 5000), ""))

@@ -1,11 +1,14 @@
 """Benchmark: recording a 30 Hz Kinect v2-size depth stream to MCAP — ms per frame and bytes per frame.
 
-Rows: follow's recorder (zstd chunks compressed on a worker thread) at several zstd levels, and the alternatives it
-replaces measured in the same run: mcap's stock ``Writer`` (compresses each chunk in the caller, zstd default
-level), lz4 chunks, and no compression. For each: the caller's cost per ``write_depth`` (median / p95 ms: what the
-capture loop pays), the process CPU per frame (all threads: what the machine pays), and the file size per frame.
-Frames are synthetic (thesis-xyz, rendered before timing) and handed over at 30 Hz. The last line is the
-information floor of this noise: the entropy of the noisy millimetres given the clean scene, which no lossless coder can beat.
+Rows: follow's recorder (chunks compressed on a worker thread) storing raw ``sensor_msgs/Image`` depth at several
+zstd levels, and storing lossless RVL ``CompressedImage`` depth (``--depth-format rvl``) with zstd 1 chunks (the
+choice) and uncompressed chunks; then the alternatives measured in the same run: 16-bit PNG ``CompressedImage``
+(Pillow, in the caller) and mcap's stock ``Writer`` with rosbags serialisation (compresses each chunk in the
+caller: zstd default level, lz4, none). For each: the caller's cost per frame (median / p95 ms: what the capture
+loop pays), the process CPU per frame (all threads: what the machine pays), and the file size per frame.
+Frames are synthetic (thesis-xyz, rendered before timing) and handed over at 30 Hz. The last lines are the
+information floor of this noise (the entropy of the noisy millimetres given the clean scene, which no lossless
+coder can beat) and issue 6's targets (≤ 2 ms CPU and ≤ 150 KB a frame).
 Run: ``python -m bench.recording``.
 """
 
@@ -21,15 +24,21 @@ from mcap.writer import CompressionType, Writer
 from rich.console import Console
 from rich.table import Table
 
-from follow import rosmsg
+from follow import depth_codecs, rosmsg
 from follow.cameras.scenarios import get_scenario
 from follow.cameras.scene import render_depth_m
 from follow.cameras.synthetic import render_frame
 from follow.frames import DepthFrame
 from follow.profile import CameraConfig
-from follow.recording import DEFAULT_COMPRESSION_LEVEL, McapRecorder
+from follow.recording import (
+    DEFAULT_COMPRESSION_LEVEL,
+    McapRecorder,
+    chunk_compression_for,
+    compressed_depth_topic,
+)
 
 FRAMES = 90  # 3 s at 30 Hz
+TARGET_CPU_MS, TARGET_KB = 2.0, 150.0  # issue 6: per frame
 RATE_HZ = 30.0  # frames are handed over at the camera's rate, as a live capture loop does
 DEPTH, INFO = "/kinect2/sd/image_depth_rect", "/kinect2/sd/camera_info"
 
@@ -58,9 +67,34 @@ def _measure(write: Callable[[DepthFrame], None], close: Callable[[], None], pat
     return (float(np.median(samples)), float(np.percentile(samples, 95)), cpu_ms, path.stat().st_size / len(frames))
 
 
-def _follow(frames: list[DepthFrame], path: Path, level: int) -> Result:
-    rec = McapRecorder(path, force=True, compression_level=level)
-    return _measure(lambda f: rec.write_depth(f, DEPTH, INFO), rec.close, path, frames)
+def _follow(frames: list[DepthFrame], path: Path, level: int, depth_format: str = "raw",
+            compression: str = "zstd") -> Result:
+    rec = McapRecorder(path, force=True, compression=compression, compression_level=level)
+    return _measure(lambda f: rec.write_depth(f, DEPTH, INFO, depth_format), rec.close, path, frames)
+
+
+def _png16(depth_mm: np.ndarray, compress_level: int) -> bytes:
+    """A 16-bit grey PNG of ``depth_mm`` (Pillow)."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(depth_mm).save(buf, format="PNG", compress_level=compress_level)
+    return buf.getvalue()
+
+
+def _png(frames: list[DepthFrame], path: Path, compress_level: int) -> Result:
+    """follow's recorder (uncompressed chunks) with 16-bit PNG CompressedImage depth encoded by Pillow."""
+    rec = McapRecorder(path, force=True, compression="none")
+
+    def write(frame: DepthFrame) -> None:
+        rec.write_cdr(INFO, rosmsg.CAMERA_INFO, rosmsg.camera_info_cdr(frame.info, frame.stamp_s), frame.stamp_s)
+        png = _png16(frame.depth, compress_level)
+        rec.write_cdr(DEPTH + "/compressed", rosmsg.COMPRESSED_IMAGE, rosmsg.compressed_image_cdr_parts(
+            frame.stamp_s, frame.info.frame_id, "16UC1; png compressed", png), frame.stamp_s)
+
+    return _measure(write, rec.close, path, frames)
 
 
 def _stock(frames: list[DepthFrame], path: Path, compression: CompressionType) -> Result:
@@ -96,29 +130,50 @@ def entropy_floor_bytes(frame: DepthFrame) -> float:
     return float(-(p * np.log2(p)).sum() * residual.size / 8)
 
 
+def _check_rvl_lossless(frames: list[DepthFrame]) -> None:
+    """The RVL rows are only worth timing if RVL gives the frames back bit for bit."""
+    for frame in frames[::15]:
+        payload = depth_codecs.compressed_depth_rvl(frame.depth.astype(np.uint16, copy=False))
+        back, _ = depth_codecs.decode_compressed_depth(depth_codecs.RVL_FORMAT_16UC1, payload, rosmsg.png16_pixels)
+        assert np.array_equal(back, frame.depth), "RVL round trip differs"
+
+
 def main() -> None:
     """Print the per-frame costs and sizes of each writer variant."""
     frames = _frames()
+    depth_codecs.warm_up()  # JIT (or cache load) outside every timing
+    _check_rvl_lossless(frames)
+    rvl_compression, rvl_level = chunk_compression_for("rvl")
     rows: list[tuple[str, Result]] = []
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         for level in sorted({1, 2, DEFAULT_COMPRESSION_LEVEL, 5}):
             tag = " (default)" if level == DEFAULT_COMPRESSION_LEVEL else ""
-            rows.append((f"follow, zstd level {level}{tag}", _follow(frames, d / f"f{level}.mcap", level)))
+            rows.append((f"follow raw Image, zstd {level}{tag}", _follow(frames, d / f"f{level}.mcap", level)))
+        rows.append((f"follow rvl, {rvl_compression} {rvl_level} (--depth-format rvl)",
+                     _follow(frames, d / "rvl.mcap", rvl_level, "rvl", rvl_compression)))
+        rows.append(("follow rvl, no chunk compression", _follow(frames, d / "rvl0.mcap", 0, "rvl", "none")))
+        rows.append(("alternative: 16-bit PNG (Pillow, level 1)", _png(frames, d / "p1.mcap", 1)))
+        rows.append(("alternative: 16-bit PNG (Pillow, level 6)", _png(frames, d / "p6.mcap", 6)))
         rows.append(("alternative: mcap Writer, zstd (in caller)", _stock(frames, d / "s.mcap", CompressionType.ZSTD)))
         rows.append(("alternative: mcap Writer, lz4", _stock(frames, d / "l.mcap", CompressionType.LZ4)))
         rows.append(("alternative: mcap Writer, none", _stock(frames, d / "n.mcap", CompressionType.NONE)))
-    stock_cpu = rows[-3][1][2]
-    table = Table(title=f"recording {FRAMES} synthetic 512×424 depth frames (thesis-xyz) to MCAP")
-    for col in ("variant", "caller median ms", "caller p95 ms", "CPU ms/frame", "× stock CPU", "KB/frame"):
+    stock_cpu, stock_size = rows[-3][1][2], rows[-3][1][3]
+    table = Table(title=f"recording {FRAMES} synthetic 512×424 depth frames (thesis-xyz) to MCAP at {RATE_HZ:.0f} Hz")
+    for col in ("variant", "caller median ms", "caller p95 ms", "CPU ms/frame", "× stock CPU", "KB/frame",
+                "× stock size", "targets"):
         table.add_column(col, justify="left" if col == "variant" else "right")
     for name, (med, p95, cpu, size) in rows:
-        table.add_row(name, f"{med:.2f}", f"{p95:.2f}", f"{cpu:.2f}", f"{cpu / stock_cpu:.2f}", f"{size / 1000:.1f}")
+        meets = "yes" if cpu <= TARGET_CPU_MS and size / 1000 <= TARGET_KB else "no"
+        table.add_row(name, f"{med:.2f}", f"{p95:.2f}", f"{cpu:.2f}", f"{cpu / stock_cpu:.2f}", f"{size / 1000:.1f}",
+                      f"{size / stock_size:.2f}", meets)
     console = Console()
     console.print(table)
     floor = np.mean([entropy_floor_bytes(f) for f in frames[::30]])
     console.print(f"lossless floor of this noise (entropy given the clean scene): {floor / 1000:.1f} KB/frame; "
                   f"raw 16UC1: {frames[0].depth.nbytes / 1000:.1f} KB/frame")
+    console.print(f"targets (issue 6): ≤ {TARGET_CPU_MS:.1f} ms CPU and ≤ {TARGET_KB:.0f} KB per frame; "
+                  f"\"× stock\" is against mcap's Writer with zstd; rvl topic: {compressed_depth_topic(DEPTH)}")
 
 
 if __name__ == "__main__":

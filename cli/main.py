@@ -57,6 +57,8 @@ def record_cmd(
     scenario: Annotated[str | None, typer.Option("--scenario", help="thesis-xyz, lissajous, steps, still.")] = None,
     duration: Annotated[float | None, typer.Option("--duration", help="Seconds to record (scenario default).")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Synthetic noise seed.")] = None,
+    depth_format: Annotated[str | None, typer.Option(
+        "--depth-format", help="raw: sensor_msgs/Image (default); rvl: lossless compressedDepth, ≈3× smaller.")] = None,
     reference_robot: Annotated[str | None, typer.Option(
         "--reference-robot", help="rtde://HOST: log that robot's TCP pose (RTDE) into the recording as the reference.")] = None,
     profile: ProfileOpt = "robust",
@@ -77,6 +79,8 @@ def record_cmd(
         extra.append(f"camera.duration_s={duration}")
     if seed is not None:
         extra.append(f"camera.seed={seed}")
+    if depth_format is not None:
+        extra.append(f"camera.depth_format={depth_format}")
     if reference_robot is not None:
         extra.append("camera.realtime=true")  # the robot moves in real time: so must the camera
     prof = resolve_profile(profile, overrides, extra)

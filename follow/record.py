@@ -19,7 +19,15 @@ from follow.frames import DepthFrame
 from follow.kinematics import model_by_name
 from follow.mapping import reference_positions
 from follow.profile import CameraConfig, Profile
-from follow.recording import TRUE_TIP_TOPIC, McapRecorder, check_free_space, check_writable, session_metadata
+from follow.recording import (
+    TRUE_TIP_TOPIC,
+    McapRecorder,
+    check_free_space,
+    check_writable,
+    chunk_compression_for,
+    compressed_depth_topic,
+    session_metadata,
+)
 from follow.trajectories import write_csv
 
 log = logging.getLogger(__name__)
@@ -27,6 +35,7 @@ log = logging.getLogger(__name__)
 Progress = Callable[[int, int], None]
 
 BYTES_PER_FRAME_ESTIMATE = 300_000  # a compressed 512×424 depth frame with its camera info, with margin
+BYTES_PER_FRAME_ESTIMATE_RVL = 200_000  # the same, RVL-coded (≈121 KB measured), with margin
 UNBOUNDED_ESTIMATE_S = 10.0  # free space demanded up front when the session length is unknown (live camera)
 
 
@@ -132,6 +141,9 @@ def record(profile: Profile, output: str | Path, *, force: bool = False, progres
     during capture raises a :class:`RecordingError` and leaves a file readable up to its last complete chunk.
     With ``camera.realtime`` frames are paced at their own clock and late ones are dropped; dropped frames (the
     device's and the pacer's) are in the summary and in the ``follow.summary`` metadata.
+    ``camera.depth_format`` "raw" stores ``sensor_msgs/Image`` on ``camera.depth_topic_name``; "rvl" stores the
+    lossless ``"16UC1; compressedDepth rvl"`` CompressedImage on ``<depth_topic_name>/compressedDepth``; the
+    ``follow`` metadata says which (``depth_format``, ``depth_topic``, ``chunk_compression``).
     """
     out = Path(output)
     ref_path = reference_path_for(out)
@@ -139,13 +151,18 @@ def record(profile: Profile, output: str | Path, *, force: bool = False, progres
     check_writable(out, force)
     n_expected = expected_frames(cam)
     n_space = n_expected if n_expected is not None else int(UNBOUNDED_ESTIMATE_S * cam.fps_hz)
-    check_free_space(out, n_space * BYTES_PER_FRAME_ESTIMATE)
+    per_frame = BYTES_PER_FRAME_ESTIMATE_RVL if cam.depth_format == "rvl" else BYTES_PER_FRAME_ESTIMATE
+    check_free_space(out, n_space * per_frame)
+    compression, level = chunk_compression_for(cam.depth_format)
+    depth_topic = compressed_depth_topic(cam.depth_topic_name) if cam.depth_format == "rvl" else cam.depth_topic_name
     camera = open_camera(cam)
     summary = RecordSummary(output=out, camera=cam.type)
     try:
-        recorder = McapRecorder(out, force=force, metadata=session_metadata(
-            "recording", profile.to_yaml(),
-            {"camera": cam.type, "scenario": cam.scenario if cam.type == "synthetic" else ""}))
+        recorder = McapRecorder(out, force=force, compression=compression, compression_level=level,
+                                metadata=session_metadata("recording", profile.to_yaml(), {
+                                    "camera": cam.type, "scenario": cam.scenario if cam.type == "synthetic" else "",
+                                    "depth_format": cam.depth_format, "depth_topic": depth_topic,
+                                    "chunk_compression": f"{compression} {level}" if compression == "zstd" else "none"}))
     except BaseException:
         camera.close()
         raise
@@ -158,7 +175,7 @@ def record(profile: Profile, output: str | Path, *, force: bool = False, progres
         for frame in camera.frames():
             if pacer is not None and not pacer.admit(frame.stamp_s):
                 continue
-            recorder.write_depth(frame, cam.depth_topic_name, cam.info_topic_name)
+            recorder.write_depth(frame, cam.depth_topic_name, cam.info_topic_name, cam.depth_format)
             color = getattr(camera, "registered_bgrx", None) if cam.registered_color else None
             if color is not None:
                 recorder.write(color_topic_for(cam.depth_topic_name), rosmsg.IMAGE,

@@ -686,40 +686,58 @@ def profile_yaml_of(path: str | Path) -> str | None:
 DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
 
 
+DEPTH_IMAGE_TYPES = (rosmsg.IMAGE, rosmsg.COMPRESSED_IMAGE)
+
+
 def choose_depth_topic(index: McapIndex, path: Path, depth_topic: str | None) -> tuple[str, str | None]:
-    """Pick the depth Image topic and its CameraInfo topic by schema (``depth_topic`` forces the choice)."""
+    """Pick the depth topic and its CameraInfo topic by schema (``depth_topic`` forces the choice).
+
+    Depth is a ``sensor_msgs/Image`` or a ``sensor_msgs/CompressedImage`` (compressedDepth rvl/png, 16-bit png). A
+    raw Image is preferred; a CompressedImage is chosen when it is the only depth (e.g. iai_kinect2's
+    ``…/image_depth_rect/compressedDepth``). The CameraInfo is the one beside the base image topic.
+    """
     images = [t for t, s in index.topics.items() if s == rosmsg.IMAGE]
+    compressed = [t for t, s in index.topics.items() if s == rosmsg.COMPRESSED_IMAGE]
     infos = [t for t, s in index.topics.items() if s == rosmsg.CAMERA_INFO]
     if depth_topic is not None:
         if depth_topic not in index.topics:
             raise ConfigError(f"--depth-topic {depth_topic!r} is not in {path}",
                               f"topics found: {', '.join(sorted(index.topics)) or 'none'}")
-        if index.topics[depth_topic] != rosmsg.IMAGE:
+        if index.topics[depth_topic] not in DEPTH_IMAGE_TYPES:
             raise ConfigError(f"topic {depth_topic!r} in {path} is {index.topics[depth_topic] or 'schemaless'}, not an Image",
-                              f"depth Image topics: {', '.join(images) or 'none'}")
+                              f"depth Image / CompressedImage topics: {', '.join(images + compressed) or 'none'}")
         chosen = depth_topic
     else:
-        if not images:
+        if not images and not compressed:
             listing = ", ".join(f"{t} ({s or 'no schema'})" for t, s in sorted(index.topics.items())) or "none"
             raise RecordingError(f"{path} has no depth image topic (sensor_msgs/msg/Image)", f"topics found: {listing}")
-        candidates = [t for t in images if "depth" in t.lower()] or images
+        candidates = [t for t in images if "depth" in t.lower()]
+        if not candidates:
+            depth_compressed = [t for t in compressed if "depth" in t.lower()]
+            candidates = [t for t in depth_compressed if t.endswith(COMPRESSED_DEPTH_SUFFIX)] or depth_compressed
+        candidates = candidates or images
+        if not candidates:
+            raise RecordingError(f"{path} has no depth image topic (only CompressedImage topics not named as depth: "
+                                 f"{', '.join(sorted(compressed))})", "choose one with --depth-topic")
         if len(candidates) > 1:
             raise ConfigError(f"{path} has several image topics: {', '.join(candidates)}",
                               "choose one with --depth-topic")
         chosen = candidates[0]
-    parent = chosen.rsplit("/", 1)[0]
+    parent = base_image_topic(chosen).rsplit("/", 1)[0]
     same_ns = [t for t in infos if t.rsplit("/", 1)[0] == parent]
     info_topic = (same_ns or infos)[0] if (same_ns or infos) else None
     return chosen, info_topic
 
 
 class RecordingReader:
-    """Depth frames from any ROS 2 MCAP holding ``sensor_msgs/Image`` depth plus ``CameraInfo``."""
+    """Depth frames from any ROS 2 MCAP holding depth (``sensor_msgs/Image``, or ``sensor_msgs/CompressedImage``
+    compressedDepth rvl/png or 16-bit png) plus ``CameraInfo``."""
 
     def __init__(self, path: str | Path, depth_topic: str | None = None) -> None:
         self.path = Path(path)
         self.index = index_mcap(self.path)
         self.depth_topic, self.info_topic = choose_depth_topic(self.index, self.path, depth_topic)
+        self.depth_type = self.index.topics[self.depth_topic]
         self.metadata = self.index.metadata
         self.skipped_frames = 0
         self._info = self._first_info()
@@ -748,7 +766,8 @@ class RecordingReader:
     def frames(self) -> Iterator[DepthFrame]:
         """Depth frames in file order, stamped by the image header (falls back to the log time when zero).
 
-        Frames whose size disagrees with the camera info, or with an unsupported encoding, are skipped and counted.
+        Frames whose size disagrees with the camera info, with an unsupported encoding or format, or with a corrupt
+        compressed payload, are skipped and counted.
         A ``true_tip_m`` is attached when the recording carries the synthetic ground truth.
         """
         info = self._info
@@ -767,7 +786,7 @@ class RecordingReader:
                     info = candidate
                 continue
             try:
-                depth, unit = rosmsg.depth_from_image(msg)
+                depth, unit = rosmsg.depth_from_message(msg, self.depth_type)
             except ValueError as exc:
                 self.skipped_frames += 1
                 log.warning("%s: skipping a depth frame: %s", self.path, exc)
@@ -785,7 +804,7 @@ class RecordingReader:
 
 
 def open_recording(path: str | Path, depth_topic: str | None = None) -> RecordingReader:
-    """Open a depth recording (any ROS 2 MCAP with depth Image + CameraInfo)."""
+    """Open a depth recording (any ROS 2 MCAP with depth Image or CompressedImage + CameraInfo)."""
     return RecordingReader(path, depth_topic)
 
 

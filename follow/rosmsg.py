@@ -275,7 +275,7 @@ def depth_from_image(msg: Any) -> tuple[np.ndarray, float]:
     return native, unit
 
 
-def _png16(data: bytes) -> NDArray[np.generic]:
+def png16_pixels(data: bytes) -> NDArray[np.generic]:
     """The pixels of a single-channel PNG (16-bit grey comes back as uint16, exactly)."""
     import io
 
@@ -302,7 +302,7 @@ def depth_from_compressed(msg: Any) -> tuple[np.ndarray, float]:
     from follow import depth_codecs  # numba: imported only when depth is coded
 
     data = msg.data if isinstance(msg.data, (bytes, bytearray)) else np.asarray(msg.data, dtype=np.uint8)
-    return depth_codecs.decode_compressed_depth(str(msg.format), data, _png16)
+    return depth_codecs.decode_compressed_depth(str(msg.format), data, png16_pixels)
 
 
 def depth_from_message(msg: Any, typename: str) -> tuple[np.ndarray, float]:

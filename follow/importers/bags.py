@@ -1,6 +1,8 @@
 """ROS bags and MCAP files: ROS 1 ``.bag`` and ROS 2 bags through rosbags, MCAP through follow's streaming reader.
 
-The depth comes from a ``sensor_msgs/Image`` topic (16UC1 / mono16 millimetres or 32FC1 metres) with the
+The depth comes from a ``sensor_msgs/Image`` topic (16UC1 / mono16 millimetres or 32FC1 metres) or a
+``sensor_msgs/CompressedImage`` of depth (compressed_depth_image_transport's ``compressedDepth`` rvl / png, e.g.
+iai_kinect2's ``/kinect2/sd/image_depth_rect/compressedDepth``, or a 16-bit ``png``) with the
 ``sensor_msgs/CameraInfo`` of its namespace, or from a ``sensor_msgs/PointCloud2`` (iai_kinect2's
 ``/kinect2/sd/points``), converted to a depth image. ``--depth-topic`` / ``--info-topic`` override the choice.
 """
@@ -20,13 +22,13 @@ from follow.frames import CameraInfo, DepthFrame
 from follow.importers.base import ImportOptions
 from follow.importers.intrinsics import Intrinsics, load_intrinsics
 from follow.importers.pointcloud import CloudError, as_millimetres_if_exact, cloud_to_depth, cloud_xyz
-from follow.recording import index_mcap, iter_messages
+from follow.recording import COMPRESSED_DEPTH_SUFFIX, base_image_topic, index_mcap, iter_messages
 
 log = logging.getLogger(__name__)
 
 KINECT2_DEPTH_TOPIC = "/kinect2/sd/image_depth_rect"
 KINECT2_POINTS_TOPIC = "/kinect2/sd/points"
-DEPTH_TYPES = (rosmsg.IMAGE, rosmsg.POINT_CLOUD2)
+DEPTH_TYPES = (rosmsg.IMAGE, rosmsg.COMPRESSED_IMAGE, rosmsg.POINT_CLOUD2)
 
 Message = tuple[str, str, float, Any]  # topic, type name, log time (s), decoded message (None: undecodable)
 
@@ -101,23 +103,26 @@ def _listing(topics: dict[str, str]) -> str:
 
 
 def choose_depth_topic(src: Path, topics: dict[str, str], forced: str | None) -> str:
-    """The depth topic: ``forced``, else iai_kinect2's names, else the only depth-named Image, else the only cloud."""
+    """The depth topic: ``forced``, else iai_kinect2's names (raw, then compressedDepth, then the cloud), else the only
+    depth-named Image, else the only depth-named CompressedImage (``…/compressedDepth`` first), else the only cloud."""
     if forced is not None:
         if forced not in topics:
             raise ConfigError(f"--depth-topic {forced!r} is not in {src}", f"topics found: {_listing(topics)}")
         if topics[forced] not in DEPTH_TYPES:
             raise ConfigError(f"topic {forced!r} in {src} is {topics[forced] or 'schemaless'}",
-                              "give a sensor_msgs/msg/Image or sensor_msgs/msg/PointCloud2 topic")
+                              "give a sensor_msgs/msg/Image, CompressedImage or PointCloud2 topic")
         return forced
     images = sorted(t for t, s in topics.items() if s == rosmsg.IMAGE)
+    compressed = sorted(t for t, s in topics.items() if s == rosmsg.COMPRESSED_IMAGE and "depth" in t.lower())
     clouds = sorted(t for t, s in topics.items() if s == rosmsg.POINT_CLOUD2)
-    if not images and not clouds:
+    if not images and not clouds and not compressed:
         raise RecordingError(f"{src} has no depth (no sensor_msgs/msg/Image or PointCloud2 topic)",
                              f"topics found: {_listing(topics)}")
-    for preferred in (KINECT2_DEPTH_TOPIC, KINECT2_POINTS_TOPIC):
+    for preferred in (KINECT2_DEPTH_TOPIC, KINECT2_DEPTH_TOPIC + COMPRESSED_DEPTH_SUFFIX, KINECT2_POINTS_TOPIC):
         if preferred in topics and topics[preferred] in DEPTH_TYPES:
             return preferred
-    for candidates in ([t for t in images if "depth" in t.lower()], clouds):
+    compressed_depth = [t for t in compressed if t.endswith(COMPRESSED_DEPTH_SUFFIX)] or compressed
+    for candidates in ([t for t in images if "depth" in t.lower()], compressed_depth, clouds):
         if len(candidates) == 1:
             return candidates[0]
         if len(candidates) > 1:
@@ -134,7 +139,7 @@ def choose_info_topic(src: Path, topics: dict[str, str], depth_topic: str, force
             raise ConfigError(f"--info-topic {forced!r} is not a CameraInfo topic of {src}",
                               f"CameraInfo topics: {', '.join(infos) or 'none'}")
         return forced
-    parent = depth_topic.rsplit("/", 1)[0]
+    parent = base_image_topic(depth_topic).rsplit("/", 1)[0]
     same_ns = [t for t in infos if t.rsplit("/", 1)[0] == parent]
     if same_ns:
         return same_ns[0]
@@ -169,7 +174,8 @@ class BagDepth:
         self._source = source
         self._options = options
         self.depth_topic = choose_depth_topic(src, source.topics, options.depth_topic)
-        self.is_cloud = source.topics[self.depth_topic] == rosmsg.POINT_CLOUD2
+        self.depth_type = source.topics[self.depth_topic]
+        self.is_cloud = self.depth_type == rosmsg.POINT_CLOUD2
         self.info_topic = choose_info_topic(src, source.topics, self.depth_topic, options.info_topic)
         given = load_intrinsics(options.intrinsics_file) if options.intrinsics_file else Intrinsics()
         self._given = given.overridden_by(options.intrinsics)
@@ -220,10 +226,17 @@ class BagDepth:
 
     def _frame(self, msg: Any, log_s: float, info: CameraInfo | None, index: int) -> DepthFrame | None:
         frame_id = str(msg.header.frame_id) or self._options.frame_id
-        if self._given.complete:
-            info = self._given.camera_info(int(msg.width), int(msg.height), frame_id, str(self.src))
         stamp = rosmsg.stamp_of(msg) or log_s
+        if self.depth_type == rosmsg.COMPRESSED_IMAGE:
+            try:  # decoded first: a CompressedImage says its size only inside the payload
+                depth, unit = rosmsg.depth_from_compressed(msg)
+            except ValueError as exc:
+                self._skip(str(exc))
+                return None
+            return self._image_frame(depth, unit, stamp, frame_id, info, index)
         if self.is_cloud:
+            if self._given.complete:
+                info = self._given.camera_info(int(msg.width), int(msg.height), frame_id, str(self.src))
             try:
                 depth_m, cloud_info = cloud_to_depth(cloud_xyz(msg), info, frame_id)
             except CloudError as exc:
@@ -233,13 +246,22 @@ class BagDepth:
             if mm is not None:
                 return DepthFrame(stamp_s=stamp, depth=mm, depth_unit_m=0.001, info=cloud_info, index=index)
             return DepthFrame(stamp_s=stamp, depth=depth_m, depth_unit_m=1.0, info=cloud_info, index=index)
-        if info is None:
-            self._skip("no CameraInfo has arrived yet")
-            return None
         try:
             depth, unit = rosmsg.depth_from_image(msg)
         except ValueError as exc:
-            self._skip(str(exc))
+            if info is None:
+                self._skip("no CameraInfo has arrived yet")
+            else:
+                self._skip(str(exc))
+            return None
+        return self._image_frame(depth, unit, stamp, frame_id, info, index)
+
+    def _image_frame(self, depth: np.ndarray, unit: float, stamp: float, frame_id: str, info: CameraInfo | None,
+                     index: int) -> DepthFrame | None:
+        if self._given.complete:
+            info = self._given.camera_info(depth.shape[1], depth.shape[0], frame_id, str(self.src))
+        if info is None:
+            self._skip("no CameraInfo has arrived yet")
             return None
         if depth.shape != (info.height, info.width):
             self._skip(f"it is {depth.shape[1]}×{depth.shape[0]}, the camera info says {info.width}×{info.height}")

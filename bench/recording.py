@@ -133,7 +133,7 @@ def entropy_floor_bytes(frame: DepthFrame) -> float:
 def _check_rvl_lossless(frames: list[DepthFrame]) -> None:
     """The RVL rows are only worth timing if RVL gives the frames back bit for bit."""
     for frame in frames[::15]:
-        payload = depth_codecs.compressed_depth_rvl(frame.depth.astype(np.uint16, copy=False))
+        payload = depth_codecs.compressed_depth_rvl(frame.depth)
         back, _ = depth_codecs.decode_compressed_depth(depth_codecs.RVL_FORMAT_16UC1, payload, rosmsg.png16_pixels)
         assert np.array_equal(back, frame.depth), "RVL round trip differs"
 

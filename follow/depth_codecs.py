@@ -252,8 +252,9 @@ def _as_bytes(words: NDArray[np.uint32]) -> NDArray[np.uint8]:
     return little.view(np.uint8)
 
 
-def rvl_encode(depth_mm: Uint16Image) -> NDArray[np.uint8]:
-    """The bare RVL stream (a multiple of 4 bytes) of a 2-D uint16 image, row-major (0 = no depth)."""
+def rvl_encode(depth_mm: NDArray[np.generic]) -> NDArray[np.uint8]:
+    """The bare RVL stream (a multiple of 4 bytes) of a 2-D uint16 image, row-major (0 = no depth); ValueError for
+    any other array."""
     flat = _flat_u16(depth_mm)
     words = np.empty(_word_bound(flat.size), dtype=np.uint32)
     end = int(_rvl_encode(flat, _zero_positions(flat), _CODES, words, 0))
@@ -280,8 +281,9 @@ def rvl_decode(stream: bytes | bytearray | memoryview | NDArray[np.uint8], width
     return image
 
 
-def compressed_depth_rvl(depth_mm: Uint16Image) -> NDArray[np.uint8]:
-    """``CompressedImage.data`` for ``"16UC1; compressedDepth rvl"``: config header, cols, rows, RVL words."""
+def compressed_depth_rvl(depth_mm: NDArray[np.generic]) -> NDArray[np.uint8]:
+    """``CompressedImage.data`` for ``"16UC1; compressedDepth rvl"`` of a 2-D uint16 image (millimetres): config
+    header, cols, rows, RVL words; ValueError for any other array."""
     flat = _flat_u16(depth_mm)
     rows, cols = depth_mm.shape
     head_words = (CONFIG_HEADER_BYTES + 8) // 4

@@ -168,7 +168,7 @@ def test_rvl_matches_the_reference_on_random_images(h: int, w: int, zero_share: 
 
 def test_rvl_refuses_non_uint16_or_non_2d() -> None:
     with pytest.raises(ValueError, match="uint16"):
-        dc.rvl_encode(np.zeros((2, 2), np.int32))  # type: ignore[arg-type]
+        dc.rvl_encode(np.zeros((2, 2), np.int32))
     with pytest.raises(ValueError, match="2-D"):
         dc.rvl_encode(np.zeros(4, np.uint16))
 
@@ -315,7 +315,7 @@ def test_image_cdr_is_byte_identical_to_rosbags() -> None:
         theirs = rosmsg.serialize(rosmsg.image_msg(frame), rosmsg.IMAGE)
         assert ours == theirs, (frame.info.frame_id, frame.depth.dtype)
         back, unit = rosmsg.depth_from_image(rosmsg.deserialize(ours, rosmsg.IMAGE))
-        assert back.shape == frame.depth.shape
+        assert back.shape == frame.depth.shape and unit == (0.001 if frame.depth.dtype == np.uint16 else 1.0)
 
 
 def test_compressed_image_cdr_is_byte_identical_to_rosbags() -> None:
@@ -341,6 +341,7 @@ def test_rvl_message_is_a_valid_compressed_image_that_decodes_to_the_frame() -> 
     assert rosmsg.serialize(same, rosmsg.COMPRESSED_IMAGE) == data
     depth, unit = rosmsg.depth_from_compressed(msg)
     np.testing.assert_array_equal(depth, frame.depth)
+    assert unit == 0.001
     with pytest.raises(ValueError, match="float metres"):
         rosmsg.compressed_depth_rvl_parts(DepthFrame(0.0, frame.depth.astype(np.float32) * 1e-3, 1.0, frame.info))
 

@@ -55,7 +55,8 @@ PngDecoder = Callable[[bytes], NDArray[np.generic]]
 # The encoder collects nibbles least-significant first in a 64-bit accumulator (one table look-up per pixel, no
 # data-dependent branch per output word) and reverses the nibble order of every finished word at the end, which
 # gives RVL's most-significant-first words. The decoder first turns the nibble stream into its list of numbers, then
-# expands the runs; both passes are branch-light.
+# expands the runs; both passes are branch-light. Hot loops index with unsigned integers: numba then leaves out its
+# negative-index wrap-around code (≈ 40 % of the encoder's time).
 
 _LUT_SIZE = 4096  # zigzag values below this (|delta| < 2048 mm) have their code in the table
 
@@ -78,12 +79,12 @@ def _zero_positions(px):  # type: ignore[no-untyped-def]
     """Indices of the zero pixels of the flat ``px``, then ``px.size`` as a sentinel."""
     count = 0
     for i in range(px.size):
-        count += px[i] == 0
+        count += px[np.uint64(i)] == 0
     positions = np.empty(count + 1, dtype=np.int64)
     c = 0
     for i in range(px.size):
-        if px[i] == 0:
-            positions[c] = i
+        if px[np.uint64(i)] == 0:
+            positions[np.uint64(c)] = i
             c += 1
     positions[count] = px.size
     return positions
@@ -128,9 +129,9 @@ def _put_count(acc, held, out, w, value):  # type: ignore[no-untyped-def]
 def _reverse_nibbles(out, w0, w1):  # type: ignore[no-untyped-def]
     """Reverse the nibble order of ``out[w0:w1]`` (first nibble lowest → first nibble highest)."""
     for i in range(w0, w1):
-        x = np.int64(out[i])
+        x = np.int64(out[np.uint64(i)])
         x = ((x & 0x0F0F0F0F) << 4) | ((x >> 4) & 0x0F0F0F0F)
-        out[i] = ((x & 0xFF) << 24) | ((x & 0xFF00) << 8) | ((x >> 8) & 0xFF00) | ((x >> 24) & 0xFF)
+        out[np.uint64(i)] = ((x & 0xFF) << 24) | ((x & 0xFF00) << 8) | ((x >> 8) & 0xFF00) | ((x >> 24) & 0xFF)
 
 
 @njit(cache=True, nogil=True)
@@ -153,23 +154,23 @@ def _rvl_encode(px, zeros_at, codes, out, w0):  # type: ignore[no-untyped-def]
         acc, held, w = _put_count(acc, held, out, w, np.int64(j - i))
         acc, held, w = _put_count(acc, held, out, w, np.int64(k - j))
         for m in range(j, k):
-            current = np.int64(px[m])
+            current = np.int64(px[np.uint64(m)])
             delta = current - previous
             previous = current
             zigzag = (delta << 1) ^ (delta >> 63)
             if zigzag < _LUT_SIZE:
-                entry = np.int64(codes[zigzag])
+                entry = np.int64(codes[np.uint64(zigzag)])
                 code = entry & 0xFFFF
                 nbits = entry >> 16
             else:
                 code, nbits = _long_code(zigzag)
             acc |= code << held
             held += nbits
-            out[w] = acc & 0xFFFFFFFF  # written every time; final once the word is full
-            full = np.int64(held >= 32)
-            w += full
-            acc >>= full << 5
-            held -= full << 5
+            out[np.uint64(w)] = acc & 0xFFFFFFFF  # written every time; final once the word is full
+            full32 = held & 32  # 32 when a word is full (held < 64)
+            w += full32 >> 5
+            acc >>= full32
+            held &= 31
         i = k
     if held:
         out[w] = acc & 0xFFFFFFFF
@@ -186,11 +187,11 @@ def _rvl_numbers(words, numbers):  # type: ignore[no-untyped-def]
     shift = np.int64(0)
     too_long = np.int64(0)
     for r in range(words.size):
-        word = np.int64(words[r])
+        word = np.int64(words[np.uint64(r)])
         for j in range(8):
             nibble = (word >> (28 - 4 * j)) & 0xF
             value |= (nibble & 7) << shift
-            numbers[k] = value
+            numbers[np.uint64(k)] = value
             more = nibble >> 3
             k += 1 - more
             shift = (shift + 3) * more
@@ -222,10 +223,10 @@ def _rvl_runs(numbers, count, out):  # type: ignore[no-untyped-def]
             return _TRUNCATED
         bad = np.int64(0)
         for m in range(nonzeros):
-            zigzag = np.int64(numbers[k + m])
+            zigzag = np.int64(numbers[np.uint64(k + m)])
             current = previous + ((zigzag >> 1) ^ -(zigzag & 1))
             bad |= np.int64(current <= 0) | np.int64(current > 65535)
-            out[i + m] = current
+            out[np.uint64(i + m)] = current
             previous = current
         if bad:
             return _BAD_VALUE

@@ -14,8 +14,9 @@ Who computes what (``bench/planning.py`` measures each against its alternatives 
 - :meth:`URModel.fk` and :meth:`URModel.jacobian` run on **pinocchio**: a pinocchio model built from the same DH
   table (:meth:`URModel.to_pinocchio`), ``forwardKinematics`` + ``updateFramePlacement`` for the flange pose and
   ``computeFrameJacobian(..., LOCAL_WORLD_ALIGNED)`` for the Jacobian (base-frame linear velocity of the flange
-  origin and base-frame angular velocity — the convention of the DH kernels, equal to them within 1e-12). From
-  Python that is about 1 µs a call against about 4 µs for our numba kernels.
+  origin and base-frame angular velocity — the convention of the DH kernels). Both agree with the kernels within
+  1e-15 but not bit for bit (another order of operations). From Python a call takes about 1.2 µs, against about
+  4.1 µs (FK) and 4.6 µs (Jacobian) for our numba kernels.
 - The closed-form IK (all 8 branches, joint limits, nearest branch) and the condition number are our numba kernels
   (``cache=True``: compiled once per machine, then loaded); pinocchio has no closed-form IK for this arm.
 - The numba FK and Jacobian kernels (:func:`fk_numba`, :func:`jacobian_numba`) are no longer on any run-time path —

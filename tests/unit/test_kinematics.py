@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from follow.errors import ConfigError
@@ -118,7 +119,6 @@ def test_jacobian_matches_finite_differences() -> None:
 
 @pytest.mark.parametrize("name", ["UR5", "UR10e", "UR3"])
 def test_pinocchio_model_from_the_same_table_agrees(name: str) -> None:
-    pin = pytest.importorskip("pinocchio")
     model = MODELS[name]
     pm, pd = model.to_pinocchio()
     fid = pm.getFrameId("tool0")  # type: ignore[attr-defined]

@@ -62,10 +62,11 @@ DEFAULT_COMPRESSION_LEVEL = 3  # zstd level per chunk; see bench/recording.py fo
 DEPTH_FORMATS = ("raw", "rvl")
 COMPRESSED_DEPTH_SUFFIX = "/compressedDepth"  # image_transport's topic for compressed_depth_image_transport
 TRANSPORT_SUFFIXES = (COMPRESSED_DEPTH_SUFFIX, "/compressed")
-# Chunk compression per depth format (measured by bench/recording.py, 512×424 at 30 Hz):
-#   raw: zstd 3 — 200 KB/frame, the best size per CPU ms of the zstd levels on raw millimetres;
-#   rvl: zstd 1 — RVL alone is ≈141 KB/frame (too close to the 150 KB target); zstd 1 over it costs ≈0.5 ms and
-#        gives ≈121 KB, both targets met with margin.
+# Chunk compression per depth format (bench/recording.py: synthetic 512×424 frames handed over at 30 Hz):
+#   raw: zstd 3, the long-standing default — 200.7 KB and ≈3.7–5 ms process CPU a frame (no zstd level brings raw
+#        millimetres under 150 KB: level 5 gives 183 KB for more CPU);
+#   rvl: zstd 1 — uncompressed RVL chunks are 141.3 KB a frame (6 % under the 150 KB target); zstd 1 over them adds
+#        ≈0.15 ms CPU a frame and gives 121.5 KB (≈1.4 ms CPU in all): both targets met with margin.
 CHUNK_COMPRESSION: dict[str, tuple[str, int]] = {"raw": ("zstd", DEFAULT_COMPRESSION_LEVEL), "rvl": ("zstd", 1)}
 
 Buffer = bytes | bytearray | memoryview

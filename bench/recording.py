@@ -138,6 +138,20 @@ def _check_rvl_lossless(frames: list[DepthFrame]) -> None:
         assert np.array_equal(back, frame.depth), "RVL round trip differs"
 
 
+def _kernel_ms(frames: list[DepthFrame]) -> tuple[float, float]:
+    """Median ms to RVL-encode (into the CompressedImage payload) and to decode one frame, back to back."""
+    enc, dec = [], []
+    for frame in frames[:30]:
+        t0 = time.perf_counter()
+        payload = depth_codecs.compressed_depth_rvl(frame.depth)
+        t1 = time.perf_counter()
+        depth_codecs.decode_compressed_depth(depth_codecs.RVL_FORMAT_16UC1, payload, rosmsg.png16_pixels)
+        t2 = time.perf_counter()
+        enc.append((t1 - t0) * 1e3)
+        dec.append((t2 - t1) * 1e3)
+    return float(np.median(enc)), float(np.median(dec))
+
+
 def main() -> None:
     """Print the per-frame costs and sizes of each writer variant."""
     frames = _frames()
@@ -172,6 +186,8 @@ def main() -> None:
     floor = np.mean([entropy_floor_bytes(f) for f in frames[::30]])
     console.print(f"lossless floor of this noise (entropy given the clean scene): {floor / 1000:.1f} KB/frame; "
                   f"raw 16UC1: {frames[0].depth.nbytes / 1000:.1f} KB/frame")
+    enc_ms, dec_ms = _kernel_ms(frames)
+    console.print(f"RVL on one core, frames back to back: encode {enc_ms:.2f} ms, decode {dec_ms:.2f} ms a frame (median)")
     console.print(f"targets (issue 6): ≤ {TARGET_CPU_MS:.1f} ms CPU and ≤ {TARGET_KB:.0f} KB per frame; "
                   f"\"× stock\" is against mcap's Writer with zstd; rvl topic: {compressed_depth_topic(DEPTH)}")
 

@@ -20,6 +20,9 @@ Every ending — Ctrl-C, the duration, the end of the stream, target loss, a rob
 exception here — requests the stop in ``finally``: the loop sends servoStop/stopJ (``robot.stop()``) within one control
 period and disconnects, and the run MCAP is finished so it is readable. A fault of the loop is then raised as its
 FollowError class; Ctrl-C returns the summary with ``interrupted`` set (the CLI exits 130).
+
+The parts: :mod:`follow.live_loop` (what runs inside the loop's process), :mod:`follow.live_capture` (the capture
+thread and its slot), this module (the session: engine thread, run file, status, summary, the ending).
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ import signal
 import threading
 import time
 from collections import Counter, deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
@@ -39,330 +42,21 @@ from typing import Any
 
 import numpy as np
 
-from follow.control_loop import COL, ControlLoop, LoopLog, LoopResult, LoopSpec
+from follow.control_loop import COL, ControlLoop, LoopLog, LoopResult
 from follow.engine import EngineCore, SessionSummary, stage_statistics
 from follow.errors import ConfigError, DeviceError, FollowError
 from follow.frames import DepthFrame, FloatArray
+from follow.live_capture import LatestFrame, SyntheticClock, capture_frames
+from follow.live_loop import (
+    loop_spec,
+)
 from follow.profile import CameraConfig, Profile, RobotConfig
-from follow.robots.base import SKIP_START_CYCLES, Robot, RobotState
+from follow.robots.base import SKIP_START_CYCLES
 
 log = logging.getLogger(__name__)
 
-PERIOD_KEY = "control_period_s"  # RobotState.extra key: the period the robot really runs at (s)
 LATE_FACTOR = 1.5  # a period longer than this × nominal counts as late
-MOVE_TO_START_SPEED_RAD_S = 0.3  # --move-to-start: a slow joint move (the pendant's moveJ default is 1.05 rad/s)
-MOVE_TO_START_ACCEL_RAD_S2 = 0.5
 SWITCH_INTERVAL_S = 0.0005  # GIL switch interval while a live session runs (Python's default: 5 ms)
-
-
-# ============================================================================ loop-process side (picklable factories)
-def sleep_until(deadline_s: float) -> None:
-    """Sleep until ``time.perf_counter()`` reaches ``deadline_s``: a coarse sleep, then a short spin (< 0.2 ms)."""
-    remaining = deadline_s - time.perf_counter()
-    if remaining > 2e-4:
-        time.sleep(remaining - 2e-4)
-    while time.perf_counter() < deadline_s:
-        pass
-
-
-class PacedSimRobot:
-    """The simulated UR (:class:`follow.robots.sim.SimRobot`) paced in wall time: ``wait_cycle`` sleeps to the next
-    period boundary (absolute deadlines; an overrun after the first ``SKIP_START_CYCLES`` cycles counts the periods
-    lost in ``missed_cycles``) before the plant advances one period, so the simulator runs in real time at
-    ``robot.control_period_s``."""
-
-    def __init__(self, config: RobotConfig) -> None:
-        from follow.robots.sim import SimRobot
-
-        self.sim = SimRobot(config)
-        self._period_s = float(config.control_period_s)
-        self._deadline_s: float | None = None
-        self.missed_cycles = 0
-        self.cycles = 0
-        self._state = self._mark(self.sim.state())
-
-    def _mark(self, state: RobotState) -> RobotState:
-        state.extra[PERIOD_KEY] = self._period_s
-        return state
-
-    @property
-    def control_period_s(self) -> float:
-        """The simulated control period, s."""
-        return self._period_s
-
-    def state(self) -> RobotState:
-        """The state after the last cycle."""
-        return self._state
-
-    def command(self, q_rad: FloatArray) -> FloatArray:
-        """One joint setpoint (rad) for the next period; returns what was sent."""
-        return self.sim.command(q_rad)
-
-    def wait_cycle(self) -> RobotState:
-        """Sleep to the next period boundary, then advance the plant one period."""
-        now = time.perf_counter()
-        if self._deadline_s is None:
-            self._deadline_s = now
-        self._deadline_s += self._period_s
-        if now > self._deadline_s:
-            lost = int((now - self._deadline_s) / self._period_s) + 1
-            if self.cycles >= SKIP_START_CYCLES:  # the loop raises its priority after its first cycle
-                self.missed_cycles += lost
-            self._deadline_s += lost * self._period_s
-        sleep_until(self._deadline_s)
-        self.cycles += 1
-        self._state = self._mark(self.sim.wait_cycle())
-        return self._state
-
-    def move_to(self, q_rad: FloatArray, speed_rad_s: float = 0.3, accel_rad_s2: float = 0.5) -> RobotState:
-        """Simulated blocking moveJ: the arm is at ``q_rad`` at rest (at once; speed and acceleration unused)."""
-        self.sim.reset(np.asarray(q_rad, dtype=np.float64), self.sim.state().t_s)
-        self._deadline_s = None
-        self._state = self._mark(self.sim.state())
-        return self._state
-
-    def stop(self) -> None:
-        """Decelerate to rest (simulated stopJ)."""
-        self.sim.stop()
-
-    def close(self) -> None:
-        """Release the simulator (idempotent)."""
-        self.sim.close()
-
-
-def route_native_output(log_level: int) -> None:
-    """In the control loop's own process: send what native code (ur_rtde's C++ prints) writes to file descriptors
-    1 and 2 into logging (logger ``follow.robots.ur_rtde``, INFO), so a fault reads as the engine's one line and
-    ``--json`` stdout stays clean; the process' Python logging goes to the original stderr at ``log_level``."""
-    import multiprocessing
-    import os
-    import sys
-
-    if multiprocessing.parent_process() is None:  # thread mode: never take over the main process' terminal
-        return
-    terminal = os.fdopen(os.dup(2), "w", buffering=1)
-    sys.stderr = terminal
-    if not logging.getLogger().handlers:
-        logging.basicConfig(level=log_level, stream=terminal, format="%(levelname)s %(name)s: %(message)s")
-    read_fd, write_fd = os.pipe()
-    os.dup2(write_fd, 1)
-    os.dup2(write_fd, 2)
-    os.close(write_fd)
-    native = logging.getLogger("follow.robots.ur_rtde")
-
-    def forward() -> None:
-        with os.fdopen(read_fd, "r", errors="replace") as pipe:
-            for line in pipe:
-                if line.strip():
-                    native.info("%s", line.rstrip())
-
-    threading.Thread(target=forward, name="follow-native-output", daemon=True).start()
-
-
-def open_live_robot(config: RobotConfig, log_level: int = logging.WARNING) -> Robot:
-    """The loop's robot factory: the wall-clock paced simulator for ``sim``, the backend for anything else; the
-    first state carries the real control period in ``extra["control_period_s"]`` for the planner and envelope.
-    ``log_level``: the engine's logging level, for the loop's own process."""
-    route_native_output(log_level)
-    if config.type == "sim":
-        return PacedSimRobot(config)
-    from follow.robots import open_robot
-
-    robot = open_robot(config)
-    robot.state().extra[PERIOD_KEY] = robot.control_period_s
-    return robot
-
-
-def robot_at_rate(config: RobotConfig, state: RobotState) -> RobotConfig:
-    """``config`` with ``control_period_s`` set to the period the opened robot really runs at."""
-    period_s = state.extra.get(PERIOD_KEY)
-    if period_s is None or period_s == config.control_period_s:
-        return config
-    return dataclasses.replace(config, control_period_s=float(period_s))
-
-
-class FreshGoalPlanner:
-    """Forwards only changed goals to the planner.
-
-    The engine republishes the current goal with every frame that has a target, so the loop knows the target is fresh
-    (the envelope's stale-target halt) even when the mapping's deadband kept the goal still; the planner itself sees a
-    goal only when it changed, exactly as in ``follow replay``.
-    """
-
-    def __init__(self, planner: Any) -> None:
-        self.planner = planner
-        self._last: FloatArray | None = None
-
-    def set_goal(self, T_base_tool_goal: FloatArray | None, t_s: float) -> None:
-        """Forward a goal that differs from the previous one."""
-        if T_base_tool_goal is not None and self._last is not None and np.array_equal(T_base_tool_goal, self._last):
-            return
-        if T_base_tool_goal is not None:
-            self._last = np.array(T_base_tool_goal, dtype=np.float64)
-        self.planner.set_goal(T_base_tool_goal, t_s)
-
-    def update(self, q_actual_rad: FloatArray, t_s: float) -> FloatArray:
-        """The planner's setpoint for this cycle (6,), rad."""
-        q: FloatArray = self.planner.update(q_actual_rad, t_s)
-        return q
-
-
-def _warm_loop_kernels(profile: Profile, robot: RobotConfig, q0_rad: FloatArray) -> None:
-    """Run a throwaway planner and envelope for a few cycles so no JIT compile lands in the first real cycles."""
-    from follow.kinematics import model_by_name, warm_up
-    from follow.planning import make_planner
-    from follow.safety import SafetyEnvelope
-
-    warm_up()
-    model = model_by_name(robot.model)
-    planner = make_planner(profile.planner, model, robot, profile.safety)
-    envelope = SafetyEnvelope(profile.safety, robot, model)
-    planner.reset(q0_rad, 0.0)
-    envelope.reset(q0_rad, 0.0)
-    T = model.fk(q0_rad)
-    T[2, 3] += 0.005
-    planner.set_goal(T, 0.0)
-    for k in range(1, 4):
-        t_s = k * robot.control_period_s
-        envelope.filter(planner.update(q0_rad, t_s), t_s, 0.0)
-
-
-def live_planner(profile: Profile, state: RobotState) -> FreshGoalPlanner:
-    """The loop's planner factory: the profile's planner at the robot's real rate, started at ``state``."""
-    from follow.kinematics import model_by_name
-    from follow.planning import make_planner
-
-    robot = robot_at_rate(profile.robot, state)
-    q0 = np.asarray(state.q_rad, dtype=np.float64)
-    _warm_loop_kernels(profile, robot, q0)
-    planner = make_planner(profile.planner, model_by_name(robot.model), robot, profile.safety)
-    planner.reset(q0, time.monotonic())
-    return FreshGoalPlanner(planner)
-
-
-def live_envelope(profile: Profile, state: RobotState) -> Any:
-    """The loop's envelope factory: the profile's safety envelope at the robot's real rate, reset at ``state``
-    (a :class:`follow.errors.SafetyError` when the arm starts outside the envelope)."""
-    from follow.kinematics import model_by_name
-    from follow.safety import SafetyEnvelope
-
-    robot = robot_at_rate(profile.robot, state)
-    envelope = SafetyEnvelope(profile.safety, robot, model_by_name(robot.model))
-    envelope.reset(np.asarray(state.q_rad, dtype=np.float64), time.monotonic())
-    return envelope
-
-
-def start_joints(profile: Profile) -> tuple[float, ...]:
-    """``robot.q_start_deg`` in rad, checked against the envelope (a SafetyError names what is outside it)."""
-    from follow.kinematics import model_by_name
-    from follow.safety import SafetyEnvelope
-
-    q = np.deg2rad(np.asarray(profile.robot.q_start_deg, dtype=np.float64))
-    SafetyEnvelope(profile.safety, profile.robot, model_by_name(profile.robot.model)).check_configuration(q)
-    return tuple(float(v) for v in q)
-
-
-def loop_spec(profile: Profile, move_to_start: bool = False) -> LoopSpec:
-    """The control loop of a live session (picklable: partials of this module's functions); with ``move_to_start``
-    the loop first moves the arm to ``robot.q_start_deg`` (moveJ at ``MOVE_TO_START_SPEED_RAD_S``)."""
-    import functools
-
-    level = logging.getLogger().getEffectiveLevel()
-    return LoopSpec(robot_factory=functools.partial(open_live_robot, profile.robot, level),
-                    planner_factory=functools.partial(live_planner, profile),
-                    envelope_factory=functools.partial(live_envelope, profile),
-                    start_q_rad=start_joints(profile) if move_to_start else None,
-                    move_speed_rad_s=MOVE_TO_START_SPEED_RAD_S, move_accel_rad_s2=MOVE_TO_START_ACCEL_RAD_S2)
-
-
-# ============================================================================ engine side
-class LatestFrame:
-    """A one-frame slot between the capture thread and the engine: the newest frame wins; overwritten frames are
-    counted. The capture thread ends it (``finish``), with the exception that ended the stream if any."""
-
-    def __init__(self) -> None:
-        self._cond = threading.Condition()
-        self._item: tuple[DepthFrame, float] | None = None
-        self.overwritten = 0
-        self.captured = 0
-        self.ended = False
-        self.error: BaseException | None = None
-
-    def put(self, frame: DepthFrame, t_host_s: float) -> None:
-        """Offer a frame captured at host monotonic ``t_host_s``."""
-        with self._cond:
-            if self._item is not None:
-                self.overwritten += 1
-            self._item = (frame, t_host_s)
-            self.captured += 1
-            self._cond.notify()
-
-    def finish(self, error: BaseException | None = None) -> None:
-        """The stream ended (``error``: why, when it failed)."""
-        with self._cond:
-            self.ended, self.error = True, error
-            self._cond.notify()
-
-    def take(self, timeout_s: float) -> tuple[DepthFrame, float] | None:
-        """The newest frame and its capture time, or None after ``timeout_s`` (or when the stream ended)."""
-        with self._cond:
-            if self._item is None and not self.ended:
-                self._cond.wait(timeout_s)
-            item, self._item = self._item, None
-            return item
-
-
-class SyntheticClock:
-    """The synthetic camera as a live device: frame k is rendered when it is due (``k / fps_hz`` s after the start),
-    and when rendering fell behind, the frames whose time has passed are skipped (counted in ``dropped``) — the
-    stream stays in step with the wall clock however slow the machine, as a real camera's does."""
-
-    def __init__(self, config: CameraConfig) -> None:
-        self.config = config
-        self.dropped = 0
-
-    def frames(self, first_index: int, stop: threading.Event) -> Iterator[DepthFrame]:
-        """Frames ``first_index`` … the scenario's last, paced in wall time from now."""
-        from follow.cameras.synthetic import frame_count, render_frame
-
-        period_s = 1.0 / self.config.fps_hz
-        n = frame_count(self.config)
-        origin = time.perf_counter() - first_index * period_s
-        k = first_index
-        while k < n and not stop.is_set():
-            due_k = int((time.perf_counter() - origin) / period_s)
-            if due_k > k:  # late: the frames in between are gone, as on a device
-                self.dropped += min(due_k, n) - k
-                k = due_k
-                if k >= n:
-                    return
-            wait_s = origin + k * period_s - time.perf_counter()
-            if wait_s > 0:
-                time.sleep(wait_s)
-            yield render_frame(self.config, k * period_s)
-            k += 1
-
-
-def _capture(frames: Iterator[DepthFrame], slot: LatestFrame, stop: threading.Event, pacer: Any,
-             keep: Callable[[DepthFrame], None] | None = None) -> None:
-    """The capture thread: frames into the slot, paced at their stamps by ``pacer`` for a recording (a
-    :class:`follow.record.RealtimePacer`; devices and the synthetic clock deliver at their own rate); each frame
-    handed to the engine then goes to ``keep`` (the run file's depth topics) — a failure there ends the stream."""
-    error: BaseException | None = None
-    admit = getattr(pacer, "admit", None)
-    try:
-        for frame in frames:
-            if stop.is_set():
-                break
-            if admit is not None and not admit(frame.stamp_s):
-                continue
-            slot.put(frame, time.monotonic())
-            if keep is not None:
-                keep(frame)
-    except BaseException as exc:  # handed to the engine, which stops the robot and raises it
-        error = exc
-    finally:
-        slot.finish(error)
 
 
 def quat_to_matrix(x: float, y: float, z: float, w: float) -> FloatArray:
@@ -681,7 +375,7 @@ class _Session:
 
                     self.pacer = RealtimePacer(1.0 / profile.camera.fps_hz)
                 keep = self.keep_frame if self.run is not None and self.record_depth else None
-                capture = threading.Thread(target=_capture, args=(frames, slot, stop_capture, self.pacer, keep),
+                capture = threading.Thread(target=capture_frames, args=(frames, slot, stop_capture, self.pacer, keep),
                                            name="follow-capture", daemon=True)
                 capture.start()
                 t0 = time.monotonic()

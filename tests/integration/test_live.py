@@ -282,9 +282,9 @@ def test_a_live_run_keeps_its_camera_frames_and_replays_offline(tmp_path: Path, 
     index = index_mcap(run)
     depth_topic = "/kinect2/sd/image_depth_rect" + ("/compressedDepth" if depth_format == "rvl" else "")
     kept = index.counts[depth_topic]
-    # every frame captured: the first (the warm-up frame), those the engine took, and the one or two that arrived
-    # while it was busy or stopping (overwritten in its one-frame slot); the camera info beside each
-    assert summary["frames"] + 1 <= kept <= summary["frames"] + 4
+    # every frame captured: the first (the warm-up frame), those the engine took, those overwritten in its one-frame
+    # slot while it was busy (counted in dropped_frames), and one or two captured as the session stopped
+    assert summary["frames"] + 1 <= kept <= summary["frames"] + summary["dropped_frames"] + 3
     assert index.counts["/kinect2/sd/camera_info"] == kept
     assert read_metadata(run)["follow"]["depth_format"] == depth_format
     # the live session reruns offline: the same frames give the same targets through the same profile

@@ -13,17 +13,9 @@ import pytest
 from follow.control_loop import COL, WIDTH, _quat_xyzw
 from follow.errors import ConfigError
 from follow.frames import CameraInfo, DepthFrame
-from follow.live import (
-    FreshGoalPlanner,
-    LatestFrame,
-    PacedSimRobot,
-    parse_camera,
-    parse_robot,
-    quat_to_matrix,
-    robot_at_rate,
-    row_pose,
-    run_live,
-)
+from follow.live import parse_camera, parse_robot, quat_to_matrix, row_pose, run_live
+from follow.live_capture import LatestFrame
+from follow.live_loop import FreshGoalPlanner, PacedSimRobot, robot_at_rate
 from follow.profile import RobotConfig, load_profile
 from follow.recording import index_mcap
 

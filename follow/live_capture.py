@@ -1,0 +1,102 @@
+"""The capture side of a live session: a capture thread hands the newest frame to the engine through a one-frame
+slot (:class:`LatestFrame`); the synthetic camera is paced as a device (:class:`SyntheticClock`).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+from follow.frames import DepthFrame
+from follow.profile import CameraConfig
+
+
+class LatestFrame:
+    """A one-frame slot between the capture thread and the engine: the newest frame wins; overwritten frames are
+    counted. The capture thread ends it (``finish``), with the exception that ended the stream if any."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._item: tuple[DepthFrame, float] | None = None
+        self.overwritten = 0
+        self.captured = 0
+        self.ended = False
+        self.error: BaseException | None = None
+
+    def put(self, frame: DepthFrame, t_host_s: float) -> None:
+        """Offer a frame captured at host monotonic ``t_host_s``."""
+        with self._cond:
+            if self._item is not None:
+                self.overwritten += 1
+            self._item = (frame, t_host_s)
+            self.captured += 1
+            self._cond.notify()
+
+    def finish(self, error: BaseException | None = None) -> None:
+        """The stream ended (``error``: why, when it failed)."""
+        with self._cond:
+            self.ended, self.error = True, error
+            self._cond.notify()
+
+    def take(self, timeout_s: float) -> tuple[DepthFrame, float] | None:
+        """The newest frame and its capture time, or None after ``timeout_s`` (or when the stream ended)."""
+        with self._cond:
+            if self._item is None and not self.ended:
+                self._cond.wait(timeout_s)
+            item, self._item = self._item, None
+            return item
+
+
+class SyntheticClock:
+    """The synthetic camera as a live device: frame k is rendered when it is due (``k / fps_hz`` s after the start),
+    and when rendering fell behind, the frames whose time has passed are skipped (counted in ``dropped``) — the
+    stream stays in step with the wall clock however slow the machine, as a real camera's does."""
+
+    def __init__(self, config: CameraConfig) -> None:
+        self.config = config
+        self.dropped = 0
+
+    def frames(self, first_index: int, stop: threading.Event) -> Iterator[DepthFrame]:
+        """Frames ``first_index`` … the scenario's last, paced in wall time from now."""
+        from follow.cameras.synthetic import frame_count, render_frame
+
+        period_s = 1.0 / self.config.fps_hz
+        n = frame_count(self.config)
+        origin = time.perf_counter() - first_index * period_s
+        k = first_index
+        while k < n and not stop.is_set():
+            due_k = int((time.perf_counter() - origin) / period_s)
+            if due_k > k:  # late: the frames in between are gone, as on a device
+                self.dropped += min(due_k, n) - k
+                k = due_k
+                if k >= n:
+                    return
+            wait_s = origin + k * period_s - time.perf_counter()
+            if wait_s > 0:
+                time.sleep(wait_s)
+            yield render_frame(self.config, k * period_s)
+            k += 1
+
+
+def capture_frames(frames: Iterator[DepthFrame], slot: LatestFrame, stop: threading.Event, pacer: Any,
+             keep: Callable[[DepthFrame], None] | None = None) -> None:
+    """The capture thread: frames into the slot, paced at their stamps by ``pacer`` for a recording (a
+    :class:`follow.record.RealtimePacer`; devices and the synthetic clock deliver at their own rate); each frame
+    handed to the engine then goes to ``keep`` (the run file's depth topics) — a failure there ends the stream."""
+    error: BaseException | None = None
+    admit = getattr(pacer, "admit", None)
+    try:
+        for frame in frames:
+            if stop.is_set():
+                break
+            if admit is not None and not admit(frame.stamp_s):
+                continue
+            slot.put(frame, time.monotonic())
+            if keep is not None:
+                keep(frame)
+    except BaseException as exc:  # handed to the engine, which stops the robot and raises it
+        error = exc
+    finally:
+        slot.finish(error)

@@ -34,7 +34,7 @@ RVL_FORMAT_16UC1 = "16UC1; compressedDepth rvl"
 PNG_FORMAT_16UC1 = "16UC1; compressedDepth png"
 CONFIG_HEADER_BYTES = 12  # int32 format + float32 depthParam[2]
 INV_DEPTH = 0  # compressed_depth_image_transport's compressionFormat enum (UNDEFINED = -1, INV_DEPTH = 0)
-MAX_PIXELS = 1 << 27  # refuse a header claiming more (a corrupt size would otherwise allocate gigabytes)
+MAX_PIXELS = 1 << 25  # refuse a header claiming more (33.5 Mpx; a corrupt size would otherwise allocate gigabytes)
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 MM_PER_COUNT_M = 0.001  # 16UC1 depth: millimetres
 

@@ -347,9 +347,17 @@ class URModel:
 
     def with_limits(self, q_min_rad: FloatArray | tuple[float, ...],
                     q_max_rad: FloatArray | tuple[float, ...]) -> URModel:
-        """A copy with other joint position limits (rad)."""
-        return URModel(self.name, self.d_m, self.a_m, self.alpha_rad, tuple(map(float, q_min_rad)),
-                       tuple(map(float, q_max_rad)), self.max_joint_speed_rad_s, self.reach_m)
+        """A copy with other joint position limits (rad).
+
+        The copy has the same DH table, so it shares this model's pinocchio objects when they are built already
+        (FK and the Jacobian ignore joint limits; the pool is safe to share): no set-up cost on its first call.
+        """
+        limited = URModel(self.name, self.d_m, self.a_m, self.alpha_rad, tuple(map(float, q_min_rad)),
+                          tuple(map(float, q_max_rad)), self.max_joint_speed_rad_s, self.reach_m)
+        kin = self.__dict__.get("_pin")
+        if kin is not None:
+            limited.__dict__["_pin"] = kin
+        return limited
 
     def fk(self, q_rad: FloatArray) -> FloatArray:
         """Flange pose ``T_base_tool`` (4, 4) in the controller's base frame, metres, for joints ``q_rad`` (6,), rad.

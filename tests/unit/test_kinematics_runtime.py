@@ -63,10 +63,8 @@ def test_accepts_lists_ints_and_strided_views_and_rejects_a_wrong_length() -> No
         UR5.jacobian(np.zeros(5))
 
 
-def test_two_threads_calling_the_same_model_at_once_get_their_own_answers() -> None:
-    model = _fresh(UR5)
-    rng = np.random.default_rng(5)
-    qs = [rng.uniform(-math.pi, math.pi, (2000, 6)) for _ in range(2)]
+def _two_threads_at_once(model: URModel, qs: list[FloatArray]) -> list[list[tuple[FloatArray, FloatArray]]]:
+    """``(fk, jacobian)`` of every row of ``qs[k]`` computed by thread k, both threads started together."""
     results: list[list[tuple[FloatArray, FloatArray]]] = [[], []]
     errors: list[BaseException] = []
     start = threading.Barrier(2)
@@ -89,13 +87,26 @@ def test_two_threads_calling_the_same_model_at_once_get_their_own_answers() -> N
     finally:
         sys.setswitchinterval(interval)
     assert not errors
-    for k in range(2):
-        assert len(results[k]) == 2000
-        for q, (T, J) in zip(qs[k], results[k], strict=True):
-            assert np.max(np.abs(T - fk_numba(model, q))) < 1e-12
-            assert np.max(np.abs(J - jacobian_numba(model, q))) < 1e-12
-    # the calls did overlap: a second scratch Data had to be made while the first was in use
-    assert model._pinocchio().pool_size() >= 2
+    return results
+
+
+def test_two_threads_calling_the_same_model_at_once_get_their_own_answers() -> None:
+    model = _fresh(UR5)
+    rng = np.random.default_rng(5)
+    # rounds of 2 threads x 2000 configurations, until two calls were seen in flight at once (a second scratch Data
+    # had to be made while the first was in use): the window is short, one round shows it about 9 times in 10
+    for _ in range(10):
+        qs = [rng.uniform(-math.pi, math.pi, (2000, 6)) for _ in range(2)]
+        results = _two_threads_at_once(model, qs)
+        for k in range(2):
+            assert len(results[k]) == 2000
+            for q, (T, J) in zip(qs[k], results[k], strict=True):
+                assert np.max(np.abs(T - fk_numba(model, q))) < 1e-12
+                assert np.max(np.abs(J - jacobian_numba(model, q))) < 1e-12
+        if model._pinocchio().pool_size() >= 2:
+            break
+    else:
+        pytest.fail("the two threads' calls never overlapped in 10 rounds: the test proved nothing")
 
 
 @pytest.mark.parametrize("used", [False, True], ids=["before-use", "after-use"])
@@ -132,3 +143,17 @@ def test_warm_up_builds_the_pinocchio_objects_of_the_models_given() -> None:
     assert "_pin" not in model.__dict__
     warm_up(model)
     assert "_pin" in model.__dict__
+
+
+def test_a_copy_with_other_limits_shares_the_built_pinocchio_objects() -> None:
+    model = _fresh(UR5)
+    q = np.array([2.9, -1.0, 1.2, -1.5, -1.5, 0.4])
+    unbuilt = model.with_limits((-1.0,) * 6, (1.0,) * 6)
+    assert "_pin" not in unbuilt.__dict__  # nothing to share yet: it builds its own on first use
+    model.fk(q)
+    limited = model.with_limits((-1.0,) * 6, (1.0,) * 6)
+    assert limited._pinocchio() is model._pinocchio()
+    assert np.max(np.abs(limited.fk(q) - fk_numba(UR5, q))) < 1e-12  # FK ignores the limits (q[0] is outside)
+    assert np.max(np.abs(limited.jacobian(q) - jacobian_numba(UR5, q))) < 1e-12
+    assert limited.ik(limited.fk(q), q).shape == (0, 6)  # but IK respects them
+    assert unbuilt._pinocchio() is not model._pinocchio()

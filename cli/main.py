@@ -58,7 +58,7 @@ def record_cmd(
     duration: Annotated[float | None, typer.Option("--duration", help="Seconds to record (scenario default).")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Synthetic noise seed.")] = None,
     depth_format: Annotated[str | None, typer.Option(
-        "--depth-format", help="raw: sensor_msgs/Image (default); rvl: lossless compressedDepth, ≈3× smaller.")] = None,
+        "--depth-format", help="raw: sensor_msgs/Image (default); rvl: lossless compressedDepth, ≈40 % smaller files.")] = None,
     reference_robot: Annotated[str | None, typer.Option(
         "--reference-robot", help="rtde://HOST: log that robot's TCP pose (RTDE) into the recording as the reference.")] = None,
     profile: ProfileOpt = "robust",

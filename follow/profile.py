@@ -70,7 +70,7 @@ class CameraConfig:
     # pace a recorded or synthetic stream at its own clock, dropping (and counting) frames the consumer is late for
     realtime: bool = False
     registered_color: bool = False  # kinect2: also record colour registered to the depth image
-    # how `follow record` stores depth: "raw" sensor_msgs/Image, or "rvl" lossless compressedDepth (≈3× smaller)
+    # how `follow record` stores depth: "raw" sensor_msgs/Image, or "rvl" lossless compressedDepth (≈40 % smaller files)
     depth_format: Literal["raw", "rvl"] = "raw"
     stream_width_px: int = _f(0, 0, 4096)  # realsense: depth stream size (0: the device's default)
     stream_height_px: int = _f(0, 0, 4096)

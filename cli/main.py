@@ -23,7 +23,7 @@ from cli.render import (
     staged_progress,
 )
 from follow import __version__
-from follow.errors import FollowError
+from follow.errors import ConfigError, FollowError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Make a UR arm follow a fingertip seen by a depth camera; record, replay, evaluate.")
@@ -109,6 +109,8 @@ def replay_cmd(
     depth_topic: Annotated[str | None, typer.Option("--depth-topic", help="Depth Image topic (when several).")] = None,
     robot: Annotated[str, typer.Option(
         "--robot", help="sim: simulated time (default); rtde://HOST: the live loop on a real UR, in real time.")] = "sim",
+    move_to_start: Annotated[bool, typer.Option(
+        "--move-to-start", help="With --robot rtde://: first move the arm to robot.q_start_deg (slow moveJ).")] = False,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
@@ -122,9 +124,13 @@ def replay_cmd(
 
         prof = resolve_profile(profile, overrides, [*extra, *parse_robot(robot)])
         with live_panel(not as_json) as status:
-            live = replay_live(prof, recording, output, force=force, depth_topic=depth_topic, status=status)
+            live = replay_live(prof, recording, output, force=force, depth_topic=depth_topic, status=status,
+                               move_to_start=move_to_start)
         finish(live, as_json, f"Replay with {prof.name} on {robot}")
         return
+    if move_to_start:
+        raise ConfigError("--move-to-start needs --robot rtde://HOST",
+                          "the simulated replay always starts at robot.q_start_deg")
     prof = resolve_profile(profile, overrides, extra)
     with progress_bar("replaying", not as_json) as update:
         summary = replay(prof, recording, output, force=force, depth_topic=depth_topic, progress=update)

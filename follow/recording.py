@@ -769,7 +769,8 @@ class RecordingReader:
 
         Frames whose size disagrees with the camera info, with an unsupported encoding or format, or with a corrupt
         compressed payload, are skipped and counted.
-        A ``true_tip_m`` is attached when the recording carries the synthetic ground truth.
+        A ``true_tip_m`` is attached when the recording carries the synthetic ground truth: ``follow record`` writes
+        it right after its frame (same stamp), so each frame is held until the next depth message (or the end).
         """
         info = self._info
         truth: dict[int, FloatArray] = {}
@@ -777,9 +778,16 @@ class RecordingReader:
         if self.info_topic:
             topics.add(self.info_topic)
         index = 0
+        pending: DepthFrame | None = None
+        pending_key = 0
         for topic, _, log_s, msg in iter_messages(self.path, topics):
             if topic == TRUE_TIP_TOPIC:
-                truth[round(rosmsg.stamp_of(msg) * 1e6)] = np.array([msg.point.x, msg.point.y, msg.point.z])
+                key = round(rosmsg.stamp_of(msg) * 1e6)
+                tip = np.array([msg.point.x, msg.point.y, msg.point.z])
+                if pending is not None and key == pending_key and pending.true_tip_m is None:
+                    pending.true_tip_m = tip
+                else:
+                    truth[key] = tip
                 continue
             if topic == self.info_topic:
                 candidate = rosmsg.camera_info_from_msg(msg)
@@ -798,10 +806,14 @@ class RecordingReader:
                             depth.shape[1], depth.shape[0], info.width, info.height)
                 continue
             stamp = rosmsg.stamp_of(msg) or log_s
-            key = round(stamp * 1e6)
-            yield DepthFrame(stamp_s=stamp, depth=depth, depth_unit_m=unit, info=info,
-                             true_tip_m=truth.pop(key, None), index=index)
+            if pending is not None:
+                yield pending
+            pending_key = round(stamp * 1e6)
+            pending = DepthFrame(stamp_s=stamp, depth=depth, depth_unit_m=unit, info=info,
+                                 true_tip_m=truth.pop(pending_key, None), index=index)
             index += 1
+        if pending is not None:
+            yield pending
 
 
 def open_recording(path: str | Path, depth_topic: str | None = None) -> RecordingReader:

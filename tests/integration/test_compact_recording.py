@@ -246,3 +246,17 @@ def test_ros1_bag_with_compressed_depth_png_imports(tmp_path: Path) -> None:
     assert summary["details"]["depth_topic"] == RVL_TOPIC and summary["details"]["info_topic"] == INFO
     for got, want in zip(open_recording(out).frames(), frames, strict=True):
         np.testing.assert_array_equal(got.depth, want.depth)
+
+
+@pytest.mark.parametrize("depth_format", ["raw", "rvl"])
+def test_every_replayed_frame_carries_its_true_fingertip(tmp_path: Path, depth_format: str) -> None:
+    from follow.cameras.scenarios import get_scenario
+    from follow.recording import open_recording
+
+    rec = tmp_path / f"{depth_format}.mcap"
+    run_cli("record", "--scenario", "lissajous", "--duration", "1", "--depth-format", depth_format, "-o", str(rec))
+    frames = list(open_recording(rec).frames())
+    assert len(frames) == 30 and [f.index for f in frames] == list(range(30))
+    for f in frames:  # the tip is written after its frame: the reader must still pair them
+        assert f.true_tip_m is not None
+        assert np.allclose(f.true_tip_m, get_scenario("lissajous").tip_m(f.stamp_s)[0], atol=1e-9)

@@ -263,6 +263,18 @@ def test_move_to_start_moves_the_arm_before_servoing(tmp_path: Path) -> None:
     assert np.allclose(first_servo, np.deg2rad(q_start_deg), atol=1e-3)  # the session starts at the start joints
 
 
+def test_replay_on_a_robot_can_move_to_the_start_first(tmp_path: Path) -> None:
+    rec = tmp_path / "short.mcap"
+    run_cli("record", "--scenario", "lissajous", "--duration", "0.5", "-o", str(rec))
+    with FakeUR(free_loopback()) as fake:
+        _json(run_follow("replay", str(rec), "-o", str(tmp_path / "run.mcap"), "--robot", f"rtde://{fake.host}",
+                         "--move-to-start", "--json", *RTDE_SET, "--set", "robot.q_start_deg=[25,-90,90,-90,-90,0]"))
+        names = [c for c in fake.commands() if c != "none"]
+    assert "moveJ" in names and names.index("moveJ") < names.index("servoJ")
+    refused = run_follow("replay", str(rec), "-o", str(tmp_path / "sim.mcap"), "--move-to-start")
+    assert refused.returncode == 1 and "--move-to-start needs --robot rtde://HOST" in _one_line(refused.stderr)
+
+
 def test_move_to_start_outside_the_envelope_moves_nothing(tmp_path: Path) -> None:
     with FakeUR(free_loopback()) as fake:
         result = run_follow("follow", "--robot", f"rtde://{fake.host}", "--duration", "0.5", "--move-to-start",

@@ -36,11 +36,12 @@ def test_cpu_latency_request_holds_zero_only_inside() -> None:
     if not os.path.exists(CPU_LATENCY_DEVICE):
         pytest.skip("no PM QoS device on this kernel")
     outside = _cpu_latency_us()
+    if outside == 0:
+        pytest.skip("another process holds a 0 µs request (a fake controller, cyclictest): nothing to tell apart")
     with LowLatency(switch_interval_s=None) as low:
         assert low.obtained == ["cpu latency 0 us"]
         assert _cpu_latency_us() == 0
     assert _cpu_latency_us() == outside
-    assert outside > 0
 
 
 @needs_root

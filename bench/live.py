@@ -146,7 +146,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv if argv is not None else [])
     quick = args.quick or os.environ.get("FOLLOW_BENCH_QUICK") == "1"
     seconds = args.seconds or (5.0 if quick else 30.0)
-    console = Console(width=160)
+    console = Console(width=240)
     cases = [Case("sim, loop process", "sim", "process"),
              Case("fake UR (ur_rtde), loop process", "rtde", "process"),
              Case("fake UR (ur_rtde), loop thread", "rtde", "thread"),
@@ -181,7 +181,12 @@ def main(argv: list[str] | None = None) -> None:
                   *("",) * 11, _floor_text(idle_floor))
     console.print(table)
     for r in rows:
-        console.print(f"{r.case.name}: {r.ended}")
+        s = r.summary
+        console.print(f"{r.case.name}: {r.ended}; {s.cycles} cycles, p99 period {s.period_p99_ms:.3f} ms, max "
+                      f"{s.period_max_ms:.2f} ms, p99 |jitter| {s.jitter_p99_ms:.3f} ms, missed {s.missed_cycles}, "
+                      f"late {s.late_cycles}, stop after {s.stop_latency_ms or 0.0:.3f} ms; floor (cyclictest late > one "
+                      f"period, max ms): {_floor_text(r.floor)}", soft_wrap=True)
+    console.print(f"machine floor, cyclictest alone on the idle machine: {_floor_text(idle_floor)}", soft_wrap=True)
     by = {r.case.name: r.summary for r in rows}
     proc, thread = by.get(cases[1].name), by.get(cases[2].name)
     if proc is not None and thread is not None and proc.jitter_p99_ms > 0:

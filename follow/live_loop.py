@@ -16,6 +16,7 @@ import numpy as np
 from follow.control_loop import LoopSpec
 from follow.frames import FloatArray
 from follow.profile import Profile, RobotConfig
+from follow.realtime import sleep_until
 from follow.robots.base import SKIP_START_CYCLES, Robot, RobotState
 
 log = logging.getLogger(__name__)
@@ -25,13 +26,6 @@ MOVE_TO_START_SPEED_RAD_S = 0.3  # --move-to-start: a slow joint move (the penda
 MOVE_TO_START_ACCEL_RAD_S2 = 0.5
 
 
-def sleep_until(deadline_s: float) -> None:
-    """Sleep until ``time.perf_counter()`` reaches ``deadline_s``: a coarse sleep, then a short spin (< 0.2 ms)."""
-    remaining = deadline_s - time.perf_counter()
-    if remaining > 2e-4:
-        time.sleep(remaining - 2e-4)
-    while time.perf_counter() < deadline_s:
-        pass
 
 
 class PacedSimRobot:

@@ -21,10 +21,14 @@ import os
 import struct
 import sys
 import threading
+import time
 
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 MCL_CURRENT, MCL_FUTURE = 1, 2
 DEFAULT_SWITCH_INTERVAL_S = 0.0005  # GIL hand-over bound inside the loop's process (Python's default is 0.005 s)
+# sleep_until wakes this early and spins the rest: above the wake-up latency cyclictest measures here with the 0 µs
+# CPU latency request (≈ 25 µs typical), and a tenth of a 2 ms period of CPU instead of the fifth a 0.2 ms margin cost
+SPIN_MARGIN_S = 1e-4
 
 
 def set_realtime_priority(priority: int | None) -> str:
@@ -144,3 +148,13 @@ class LowLatency:
     def describe(self) -> str:
         """What was obtained, for the log ("none" when the OS refused everything)."""
         return ", ".join(self.obtained) or "none"
+
+
+def sleep_until(deadline_s: float, spin_margin_s: float = SPIN_MARGIN_S) -> None:
+    """Sleep until ``time.perf_counter()`` reaches ``deadline_s`` (s): a coarse sleep to ``spin_margin_s`` before it,
+    then a spin, so the wake-up is on time to the microsecond while the CPU is mostly free."""
+    remaining = deadline_s - time.perf_counter()
+    if remaining > spin_margin_s:
+        time.sleep(remaining - spin_margin_s)
+    while time.perf_counter() < deadline_s:
+        pass

@@ -29,6 +29,7 @@ import numpy as np
 from follow.errors import ConfigError, DeviceError, SafetyError
 from follow.frames import FloatArray
 from follow.profile import RobotConfig
+from follow.realtime import sleep_until
 from follow.robots.base import SKIP_START_CYCLES, RobotState
 
 log = logging.getLogger(__name__)
@@ -188,7 +189,7 @@ class RtdeRobot:
             if self.cycles >= SKIP_START_CYCLES:
                 self.missed_cycles += lost
             self._deadline_s += lost * self._period_s
-        _sleep_until(self._deadline_s)
+        sleep_until(self._deadline_s)
         self.cycles += 1
         state = self._read()
         self._check(state)
@@ -354,13 +355,6 @@ def _disconnect_quietly(iface: Any) -> None:
         iface.disconnect()
 
 
-def _sleep_until(deadline_s: float) -> None:
-    """Sleep until ``time.perf_counter()`` reaches ``deadline_s``: coarse sleep, then a short spin (< 0.2 ms)."""
-    remaining = deadline_s - time.perf_counter()
-    if remaining > 2e-4:
-        time.sleep(remaining - 2e-4)
-    while time.perf_counter() < deadline_s:
-        pass
 
 
 def _controller_version(host: str) -> tuple[int, ...]:

@@ -32,7 +32,9 @@ log = logging.getLogger("fake_ur")
 
 DASHBOARD_PORT, SCRIPT_PORT, RTDE_PORT = 29999, 30003, 30004
 CONTROL_PORT = 30100
-CONTROLLER_PRIORITY = 30  # SCHED_FIFO of the plant and RTDE threads: above the host's loop (20) and its helpers (19)
+# SCHED_FIFO of the plant and RTDE threads. Below the host's loop (20): a thread-mode loop that busy-waits inside
+# ur_rtde needs a CPU left for ur_rtde's own (normal) threads; a fake above it took both CPUs and stalled the client.
+CONTROLLER_PRIORITY = 10
 GIL_SWITCH_INTERVAL_S = 0.0002  # the plant thread waits at most this long for the GIL held by a non-real-time thread
 
 # Command ids of the ur_rtde control script (read from the script the client uploads).
@@ -372,9 +374,8 @@ class FakeController:
             threading.Thread(target=self.inject, args=(kind, arg), daemon=True).start()
 
     def _realtime_thread(self) -> None:
-        """A real controller's servo and RTDE threads are real-time, on a machine of their own: here they ask for a
-        SCHED_FIFO priority above the host's control loop (20) so the host on the same CPUs cannot delay the
-        stand-in for the robot; a refusal is ignored."""
+        """A real controller's servo and RTDE threads are real-time (on a machine of their own): ask for SCHED_FIFO
+        ``CONTROLLER_PRIORITY``, ignore a refusal."""
         if self.opt.realtime:
             with contextlib.suppress(OSError, AttributeError):
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(CONTROLLER_PRIORITY))

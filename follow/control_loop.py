@@ -285,8 +285,8 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
 
     After the first cycle the calling thread gets ``realtime_priority`` and the process a :class:`LowLatency`
     section (CPU latency request 0 µs, short GIL switch interval; with ``own_process`` also the robot client's own
-    threads at ``realtime_priority - 1``: no priority inversion on their locks). The stop is sent at that priority;
-    the priorities are restored after it, before the robot is closed.
+    threads at ``realtime_priority - 1``: no priority inversion on their locks). Both are undone before the stop
+    is sent: a stop that waits inside the client on a stalled link must not starve the client's own threads.
     """
     robot: Robot | None = None
     raised = False
@@ -367,18 +367,17 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
             log.exception("control loop failed")
     finally:
         missed, stopped_t = 0, None
+        if raised:  # first: a stop call that busy-waits inside the client (a stalled link) must not starve its threads
+            low_latency.__exit__(None, None, None)
+            set_normal_priority()
+            if own_process:
+                set_helper_threads_priority(None)
         if robot is not None:
             stop_sent = time.monotonic()
             with contextlib.suppress(Exception):
                 robot.stop()
             stopped_t = time.monotonic()
             missed = int(getattr(robot, "missed_cycles", 0))
-        if raised:
-            low_latency.__exit__(None, None, None)
-            set_normal_priority()
-            if own_process:
-                set_helper_threads_priority(None)
-        if robot is not None:
             with contextlib.suppress(Exception):
                 robot.close()
         out.put(("done", {"reason": reason, "error": error, "cycles": cycles, "missed_cycles": missed,

@@ -34,6 +34,8 @@ from follow.robots.base import SKIP_START_CYCLES, RobotState
 
 log = logging.getLogger(__name__)
 
+STOP_WAIT_S = 2.0  # longest wait for servoStop / stopJ / the arm at rest (1 s of it) before giving the stop up
+
 RTDE_PORT, DASHBOARD_PORT = 30004, 29999
 
 RECEIVE_VARIABLES = [
@@ -209,6 +211,18 @@ class RtdeRobot:
                         "(%.0f Hz) stops the program", self.host, self.config.rtde_watchdog_hz)
             return
         self.stop_sent_s = time.monotonic()
+        # ur_rtde's servoStop sends at once, then waits for the script's answer in the data stream: when that stream
+        # stalled, the wait has no end. Send from a helper thread and wait for it a bounded time; past it, leave the
+        # rest to the controller (the watchdog) and make no further call into the client.
+        sender = threading.Thread(target=self._send_stop, name="follow-rtde-stop", daemon=True)
+        sender.start()
+        sender.join(STOP_WAIT_S)
+        if sender.is_alive():
+            self._link_lost = True
+            log.info("robot %s: the stop was sent but not acknowledged within %.1f s (no data from the "
+                     "controller); its watchdog stops the program", self.host, STOP_WAIT_S)
+
+    def _send_stop(self) -> None:
         try:
             ok_servo = self._ctrl.servoStop(self.config.rtde_servo_stop_accel_m_s2)
             # asynchronous: a blocking stopJ sends no input package while it waits, so an armed watchdog could

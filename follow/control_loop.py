@@ -43,7 +43,7 @@ import numpy as np
 from follow import errors
 from follow.errors import DeviceError, FollowError
 from follow.frames import FloatArray
-from follow.realtime import LowLatency, set_helper_threads_priority, set_normal_priority, set_realtime_priority
+from follow.realtime import LowLatency, lock_memory, set_helper_threads_priority, set_normal_priority, set_realtime_priority
 from follow.robots.base import Robot, RobotState
 
 log = logging.getLogger(__name__)
@@ -311,6 +311,13 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
             # a full collection scanning it would take tens of ms in a cycle
             gc.collect()
             gc.freeze()
+            if realtime_priority is not None:
+                # before the first command arms the controller's watchdog (locking takes tens of ms); what is mapped
+                # now only: locking later mappings too (MCL_FUTURE) was suspected in ur_rtde crashes after a drop
+                t0 = time.monotonic()
+                locked = lock_memory()
+                log.info("control loop process: memory %s (%.0f ms)", "locked" if locked else "not locked",
+                         (time.monotonic() - t0) * 1e3)
         out.put(("ready", {"control_period_s": period_s, "q_rad": [float(v) for v in state.q_rad]}))
         t_start = prev_t = time.monotonic()
         fault_t = None
@@ -391,8 +398,6 @@ def _process_main(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the engine, which requests the stop
     gc.freeze()
-    # no mlockall here: with MCL_FUTURE every later mapping is faulted in at once, and ur_rtde's reconnect after a
-    # dropped link then crashed (SIGSEGV) or hung in clean-clone CI runs; gc.freeze and the latency request stay
     run_loop(spec, goal, ring, stop, out, realtime_priority, own_process=True)
     out.close()
     out.join_thread()

@@ -75,16 +75,17 @@ def set_helper_threads_priority(priority: int | None) -> None:
                 os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))  # type: ignore[attr-defined]
 
 
-def lock_memory() -> bool:
-    """Lock current and future pages of this process in RAM (``mlockall``; Linux, needs CAP_IPC_LOCK or a high
-    memlock limit): no page fault can stall a later cycle. It faults every mapped page in first, which takes tens of
-    ms in a big process: call it before the real-time part starts. Returns whether it was granted; never raises."""
+def lock_memory(future: bool = False) -> bool:
+    """Lock the pages mapped now (and with ``future`` every later mapping too) in RAM (``mlockall``; Linux, needs
+    CAP_IPC_LOCK or a high memlock limit): the kernel cannot reclaim them, so no major fault (code or data re-read
+    from disk, tens of ms) can stall a later cycle. It faults every mapped page in first, which takes tens of ms in
+    a big process: call it before the real-time part starts. Returns whether it was granted; never raises."""
     name = ctypes.util.find_library("c")
     if not sys.platform.startswith("linux") or name is None:
         return False
     try:
         libc = ctypes.CDLL(name, use_errno=True)
-        return int(libc.mlockall(MCL_CURRENT | MCL_FUTURE)) == 0
+        return int(libc.mlockall(MCL_CURRENT | (MCL_FUTURE if future else 0))) == 0
     except (OSError, AttributeError):
         return False
 
@@ -124,7 +125,7 @@ class LowLatency:
                 self.obtained.append(f"cpu latency {self.cpu_latency_us} us")
             except OSError:
                 self._qos_fd = None
-        if self.lock_memory and lock_memory():
+        if self.lock_memory and lock_memory(future=True):
             self._locked = True
             self.obtained.append("memory locked")
         if self.switch_interval_s is not None:

@@ -7,6 +7,7 @@ the control port, writing the event log (``--log``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import signal
 import sys
@@ -50,6 +51,15 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     ctl.start()
+    if opt.realtime:  # a controller does not pause: no collection over the start-up heap, no page reclaimed
+        import ctypes
+        import ctypes.util
+        import gc
+
+        gc.collect()
+        gc.freeze()
+        with contextlib.suppress(OSError, AttributeError, TypeError):
+            ctypes.CDLL(ctypes.util.find_library("c")).mlockall(1)  # MCL_CURRENT
     print(f"READY {args.host}", flush=True)
     ctl.wait()
     return 0

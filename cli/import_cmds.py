@@ -29,6 +29,9 @@ def import_cmd(
                                                               "from the list file or names, else 30).")] = None,
     depth_encoding: Annotated[str, typer.Option("--depth-encoding", help="Image files: plain counts, or sun (SUN RGB-D's "
                                                                        "bit-rotated PNGs).")] = "plain",
+    depth_format: Annotated[str, typer.Option(
+        "--depth-format", help="raw: sensor_msgs/Image; rvl: lossless compressedDepth (millimetres only, ≈0.6× the size).")
+    ] = "raw",
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
@@ -37,7 +40,7 @@ def import_cmd(
 
     options = ImportOptions(depth_topic=depth_topic, info_topic=info_topic, intrinsics_file=intrinsics, rate_hz=rate,
                             intrinsics=Intrinsics(fx=fx, fy=fy, cx=cx, cy=cy, depth_unit_m=depth_unit),
-                            depth_encoding=depth_encoding)
+                            depth_encoding=depth_encoding, depth_format=depth_format)
     with progress_bar("importing", not as_json) as update:
         summary = import_source(src, output, options, force=force, progress=update)
     if as_json:

@@ -18,7 +18,7 @@ from follow.importers.base import DepthSource, ImportOptions, ImportSummary
 from follow.importers.detect import KINDS, detect_kind
 from follow.importers.intrinsics import Intrinsics, load_intrinsics
 from follow.importers.pointcloud import as_millimetres_if_exact
-from follow.recording import McapRecorder, check_writable, session_metadata
+from follow.recording import McapRecorder, check_writable, chunk_compression_for, session_metadata
 
 Progress = Callable[[int, int], None]
 
@@ -68,6 +68,7 @@ def import_source(src: str | Path, output: str | Path, options: ImportOptions | 
     src_path, out = Path(src), Path(output)
     if src_path.resolve() == out.resolve():
         raise RecordingError(f"the output {out} is the source itself", "choose another -o path")
+    compression, level = chunk_compression_for(opts.depth_format)  # an unknown format is refused before anything
     check_writable(out, force)
     source = open_source(src_path, opts, kind)
     summary = ImportSummary(source=src_path, output=out, kind=source.kind, details=dict(source.details))
@@ -76,14 +77,19 @@ def import_source(src: str | Path, output: str | Path, options: ImportOptions | 
     if first is None:
         raise RecordingError(f"{src_path} yielded no usable depth frame ({source.skipped} skipped)",
                              "see the warnings above; check --depth-topic and the intrinsics")
-    meta = session_metadata("recording", "", {"source": str(src_path), "importer": source.kind, **{
+    first = _normalised(first)
+    if opts.depth_format == "rvl" and first.depth.dtype != np.uint16:
+        raise RecordingError(f"{src_path} has depth that is not whole millimetres (unit {first.depth_unit_m:g} m): "
+                             "rvl stores millimetres only", "import it with --depth-format raw (float metres)")
+    meta = session_metadata("recording", "", {"source": str(src_path), "importer": source.kind,
+                                              "depth_format": opts.depth_format, **{
         f"import.{k}": v for k, v in source.details.items()}})
     meta.pop("follow.profile", None)
     t_first = first.stamp_s
-    with McapRecorder(out, force=force, metadata=meta) as rec:
+    with McapRecorder(out, force=force, metadata=meta, compression=compression, compression_level=level) as rec:
         frame: DepthFrame | None = first
         while frame is not None:
-            rec.write_depth(_normalised(frame), opts.depth_topic_name, opts.info_topic_name)
+            rec.write_depth(_normalised(frame), opts.depth_topic_name, opts.info_topic_name, opts.depth_format)
             summary.frames += 1
             summary.duration_s = frame.stamp_s - t_first
             summary.width, summary.height = frame.info.width, frame.info.height

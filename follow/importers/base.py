@@ -24,6 +24,8 @@ class ImportOptions:
         frame_id: optical frame name for sources that have none.
         depth_encoding: how image files store depth: ``plain`` counts, or ``sun`` (SUN RGB-D's PNGs, whose 16 bits
             are rotated: millimetres = (d >> 3) | (d << 13)).
+        depth_format: how the recording stores depth: ``raw`` (sensor_msgs/Image) or ``rvl`` (lossless
+            compressedDepth, millimetre depth only; see :meth:`follow.recording.McapRecorder.write_depth`).
     """
 
     depth_topic: str | None = None
@@ -35,6 +37,7 @@ class ImportOptions:
     info_topic_name: str = "/kinect2/sd/camera_info"
     frame_id: str = "camera_depth_optical_frame"
     depth_encoding: str = "plain"
+    depth_format: str = "raw"
 
 
 class DepthSource(Protocol):

@@ -223,3 +223,32 @@ def test_sources_without_depth_or_not_importable_are_one_line(tmp_path: Path) ->
     proc = run_follow("import", str(junk), "-o", str(tmp_path / "y.mcap"))
     assert proc.returncode == 1 and "cannot read" in proc.stderr and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_import_as_rvl_gives_the_same_frames_as_raw(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    images = []
+    for k in range(3):
+        img = rng.integers(400, 4500, size=(48, 64)).astype(np.uint16)  # millimetres
+        img[5, :7] = 0
+        Image.fromarray(img).save(tmp_path / f"{k:03d}.png")
+        images.append(img)
+    args = ["--fx", "52.5", "--cx", "32", "--cy", "24", "--depth-unit", "0.001"]
+    raw, rvl = tmp_path / "raw.mcap", tmp_path / "rvl.mcap"
+    run_cli_json("import", str(tmp_path), "-o", str(raw), *args)
+    summary = run_cli_json("import", str(tmp_path), "-o", str(rvl), *args, "--depth-format", "rvl")
+    assert summary["frames"] == 3
+    assert "/kinect2/sd/image_depth_rect/compressedDepth" in index_mcap(rvl).counts
+    for img, a, b in zip(images, open_recording(raw).frames(), open_recording(rvl).frames(), strict=True):
+        assert b.depth.dtype == np.uint16 and np.array_equal(a.depth, b.depth) and np.array_equal(b.depth, img)
+
+
+def test_import_as_rvl_refuses_depth_that_is_not_millimetres(tmp_path: Path) -> None:
+    img = np.full((48, 64), 8000, np.uint16)  # 1 m at 0.125 mm a count: not whole millimetres everywhere
+    img[0, 0] = 8001
+    Image.fromarray(img).save(tmp_path / "0.png")
+    result = run_follow("import", str(tmp_path), "-o", str(tmp_path / "x.mcap"), "--fx", "50", "--cx", "32",
+                        "--cy", "24", "--depth-unit", "0.000125", "--depth-format", "rvl")
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    assert "rvl stores millimetres only" in result.stderr and "--depth-format raw" in result.stderr
+    assert not (tmp_path / "x.mcap").exists()

@@ -51,12 +51,12 @@ from follow.live_loop import (
     loop_spec,
 )
 from follow.profile import CameraConfig, Profile, RobotConfig
+from follow.realtime import DEFAULT_SWITCH_INTERVAL_S
 from follow.robots.base import SKIP_START_CYCLES
 
 log = logging.getLogger(__name__)
 
 LATE_FACTOR = 1.5  # a period longer than this × nominal counts as late
-SWITCH_INTERVAL_S = 0.0005  # GIL switch interval while a live session runs (Python's default: 5 ms)
 
 
 def quat_to_matrix(x: float, y: float, z: float, w: float) -> FloatArray:
@@ -589,7 +589,7 @@ def run_live(profile: Profile, output: str | Path | None = None, *, force: bool 
     # the engine thread must get the GIL from the capture thread quickly: a frame's goal, or a stop request,
     # would otherwise wait up to the default 5 ms switch interval
     previous = sys.getswitchinterval()
-    sys.setswitchinterval(min(previous, SWITCH_INTERVAL_S))
+    sys.setswitchinterval(min(previous, DEFAULT_SWITCH_INTERVAL_S))
     try:
         return session.run_session()
     finally:

@@ -8,8 +8,10 @@ log) and never raises, so the control loop runs — less punctually — without 
   so a call that waits on their lock cannot stall behind a preempted normal thread (priority inversion).
 * :class:`LowLatency`: for the life of a real-time section, holds the PM QoS CPU latency request at 0 µs
   (``/dev/cpu_dma_latency``, what ``cyclictest`` does: idle CPUs poll instead of entering deep C-states or halting
-  the virtual CPU, which cuts wake-up latency), locks the process' memory (``mlockall``: no page fault in a cycle)
-  and shortens the GIL switch interval (a thread that needs the GIL waits at most this long for another to yield).
+  the virtual CPU, which cuts wake-up latency) and shortens the GIL switch interval (a thread that needs the GIL
+  waits at most this long for another to yield).
+* :func:`lock_memory`: ``mlockall`` of what is mapped now, before the real-time part starts.
+* :func:`sleep_until`: a coarse sleep, then a short spin, to an absolute deadline.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import threading
 import time
 
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
-MCL_CURRENT, MCL_FUTURE = 1, 2
+MCL_CURRENT = 1
 DEFAULT_SWITCH_INTERVAL_S = 0.0005  # GIL hand-over bound inside the loop's process (Python's default is 0.005 s)
 # sleep_until wakes this early and spins the rest: above the wake-up latency cyclictest measures here with the 0 µs
 # CPU latency request (≈ 25 µs typical), and a tenth of a 2 ms period of CPU instead of the fifth a 0.2 ms margin cost
@@ -75,45 +77,34 @@ def set_helper_threads_priority(priority: int | None) -> None:
                 os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))  # type: ignore[attr-defined]
 
 
-def lock_memory(future: bool = False) -> bool:
-    """Lock the pages mapped now (and with ``future`` every later mapping too) in RAM (``mlockall``; Linux, needs
-    CAP_IPC_LOCK or a high memlock limit): the kernel cannot reclaim them, so no major fault (code or data re-read
-    from disk, tens of ms) can stall a later cycle. It faults every mapped page in first, which takes tens of ms in
-    a big process: call it before the real-time part starts. Returns whether it was granted; never raises."""
+def lock_memory() -> bool:
+    """Lock the pages mapped now in RAM (``mlockall(MCL_CURRENT)``; Linux, needs CAP_IPC_LOCK or a high memlock
+    limit): the kernel cannot reclaim them, so no major fault (code or data re-read from disk, tens of ms) can stall
+    a later cycle. Later mappings are not locked (MCL_FUTURE was suspected in ur_rtde crashes after a dropped link).
+    It faults every mapped page in first, which takes tens of ms in a big process: call it before the real-time
+    part starts. Returns whether it was granted; never raises."""
     name = ctypes.util.find_library("c")
     if not sys.platform.startswith("linux") or name is None:
         return False
     try:
         libc = ctypes.CDLL(name, use_errno=True)
-        return int(libc.mlockall(MCL_CURRENT | (MCL_FUTURE if future else 0))) == 0
+        return int(libc.mlockall(MCL_CURRENT)) == 0
     except (OSError, AttributeError):
         return False
 
 
-def _munlockall() -> None:
-    name = ctypes.util.find_library("c")
-    if name is None:
-        return
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(name).munlockall()
-
-
 class LowLatency:
-    """Context manager: CPU latency request 0 µs, memory locked, short GIL switch interval; undone on exit.
+    """Context manager: CPU latency request (0 µs), short GIL switch interval; both undone on exit.
 
-    ``lock_memory`` is off by default for threads that share a process with big allocations (perception): locking
-    a multi-GB address space can fail or hurt; the control loop's own process turns it on.
-    ``obtained`` lists what the OS granted, e.g. ``["cpu latency 0 us", "memory locked", "gil 0.5 ms"]``.
+    ``obtained`` lists what the OS granted, e.g. ``["cpu latency 0 us", "gil 0.5 ms"]``.
     """
 
-    def __init__(self, *, cpu_latency_us: int | None = 0, lock_memory: bool = False,
+    def __init__(self, *, cpu_latency_us: int | None = 0,
                  switch_interval_s: float | None = DEFAULT_SWITCH_INTERVAL_S) -> None:
         self.cpu_latency_us = cpu_latency_us
-        self.lock_memory = lock_memory
         self.switch_interval_s = switch_interval_s
         self.obtained: list[str] = []
         self._qos_fd: int | None = None
-        self._locked = False
         self._old_switch_s: float | None = None
 
     def __enter__(self) -> LowLatency:
@@ -125,9 +116,6 @@ class LowLatency:
                 self.obtained.append(f"cpu latency {self.cpu_latency_us} us")
             except OSError:
                 self._qos_fd = None
-        if self.lock_memory and lock_memory(future=True):
-            self._locked = True
-            self.obtained.append("memory locked")
         if self.switch_interval_s is not None:
             self._old_switch_s = sys.getswitchinterval()
             sys.setswitchinterval(self.switch_interval_s)
@@ -139,9 +127,6 @@ class LowLatency:
             with contextlib.suppress(OSError):
                 os.close(self._qos_fd)
             self._qos_fd = None
-        if self._locked:
-            _munlockall()
-            self._locked = False
         if self._old_switch_s is not None:
             sys.setswitchinterval(self._old_switch_s)
             self._old_switch_s = None

@@ -46,21 +46,30 @@ def build_grid(pts, cell):  # type: ignore[no-untyped-def]
     origin, dims = grid_dims(pts, cell)
     ci = np.empty((n, 3), np.int64)
     keys = np.empty(n, np.int64)
-    ncell = dims[0] * dims[1] * dims[2]
-    cstart = np.zeros(ncell + 1, np.int32)
     for i in range(n):
         for a in range(3):
             ci[i, a] = min(np.int64(math.floor((pts[i, a] - origin[a]) / cell)), dims[a] - 1)
         keys[i] = ci[i, 0] + dims[0] * (ci[i, 1] + dims[1] * ci[i, 2])
+    cstart = np.zeros(dims[0] * dims[1] * dims[2] + 1, np.int32)
+    order = counting_sort(keys, cstart)
+    return origin, dims, ci, order, cstart
+
+
+@njit(cache=True, nogil=True)
+def counting_sort(keys, cstart):  # type: ignore[no-untyped-def]
+    """Stable counting sort of ``keys`` (n,) int64 in [0, len(cstart) - 1): fills the zeroed ``cstart`` so that key
+    c holds sorted positions ``cstart[c]:cstart[c + 1]``, and returns ``order`` (sorted position → index)."""
+    n = keys.shape[0]
+    for i in range(n):
         cstart[keys[i] + 1] += 1
-    for c in range(ncell):
+    for c in range(cstart.shape[0] - 1):
         cstart[c + 1] += cstart[c]
     fill = cstart[:-1].copy()
     order = np.empty(n, np.int64)
     for i in range(n):
         order[fill[keys[i]]] = i
         fill[keys[i]] += 1
-    return origin, dims, ci, order, cstart
+    return order
 
 
 def fit_cell(points: Float32Array, cell_m: float) -> float:

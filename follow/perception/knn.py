@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from follow.frames import Float32Array
+from follow.perception.grid import counting_sort
 
 # relative margin on the proof radius, far above float32 rounding of squared distances
 _PROOF_MARGIN = 1e-5
@@ -52,22 +53,14 @@ def _sorted_grid(pts, cell):  # type: ignore[no-untyped-def]
             hi = max(hi, pts[i, a])
         origin[a] = lo
         dims[a] = np.int64(math.floor((hi - lo) / cell)) + 1
-    ncell = dims[0] * dims[1] * dims[2]
     keys = np.empty(n, np.int64)
-    cstart = np.zeros(ncell + 1, np.int64)
     for i in range(n):
         c0 = min(np.int64(math.floor((pts[i, 0] - origin[0]) / cell)), dims[0] - 1)
         c1 = min(np.int64(math.floor((pts[i, 1] - origin[1]) / cell)), dims[1] - 1)
         c2 = min(np.int64(math.floor((pts[i, 2] - origin[2]) / cell)), dims[2] - 1)
         keys[i] = c0 + dims[0] * (c1 + dims[1] * c2)
-        cstart[keys[i] + 1] += 1
-    for c in range(ncell):
-        cstart[c + 1] += cstart[c]
-    fill = cstart[:-1].copy()
-    order = np.empty(n, np.int64)
-    for i in range(n):
-        order[fill[keys[i]]] = i
-        fill[keys[i]] += 1
+    cstart = np.zeros(dims[0] * dims[1] * dims[2] + 1, np.int64)
+    order = counting_sort(keys, cstart)
     xs = np.empty(n, np.float32)
     ys = np.empty(n, np.float32)
     zs = np.empty(n, np.float32)

@@ -34,6 +34,7 @@ from follow.robots.base import SKIP_START_CYCLES, RobotState
 
 log = logging.getLogger(__name__)
 
+SNAPSHOT_TRIES = 4  # reads of the receive buffer before accepting one that a new sample may have torn
 STOP_WAIT_S = 2.0  # longest wait for servoStop / stopJ / the arm at rest (1 s of it) before giving the stop up
 
 RTDE_PORT, DASHBOARD_PORT = 30004, 29999
@@ -300,20 +301,32 @@ class RtdeRobot:
         self._watchdog_armed = True
 
     def _read(self) -> RobotState:
+        """One controller sample, whole.
+
+        ur_rtde's receive thread replaces a whole package under one lock, but each getter takes that lock on its own,
+        so a package can land between two getters (joints of one sample, TCP of the next). The controller timestamp
+        is read before and after: the read is kept when both agree, and repeated otherwise (at most
+        ``SNAPSHOT_TRIES`` times; a read takes tens of µs against a 2 ms package period, so the first read is nearly always kept).
+        """
         r = self._recv
         try:
-            ts = float(r.getTimestamp())
-            q = np.asarray(r.getActualQ(), dtype=float)
-            qd = np.asarray(r.getActualQd(), dtype=float)
-            pose = r.getActualTCPPose()
-            extra = {
-                "safety_status_bits": float(r.getSafetyStatusBits()),
-                "robot_status_bits": float(r.getRobotStatus()),
-                "robot_mode": float(r.getRobotMode()),
-                "speed_scaling": float(r.getSpeedScaling()),
-                "connected": float(bool(r.isConnected()) and bool(self._ctrl.isConnected())),
-            }
-            safety_mode, runtime_state = int(r.getSafetyMode()), int(r.getRuntimeState())
+            ts_after = float(r.getTimestamp())
+            for _ in range(SNAPSHOT_TRIES):
+                ts = ts_after
+                q = np.asarray(r.getActualQ(), dtype=float)
+                qd = np.asarray(r.getActualQd(), dtype=float)
+                pose = r.getActualTCPPose()
+                extra = {
+                    "safety_status_bits": float(r.getSafetyStatusBits()),
+                    "robot_status_bits": float(r.getRobotStatus()),
+                    "robot_mode": float(r.getRobotMode()),
+                    "speed_scaling": float(r.getSpeedScaling()),
+                }
+                safety_mode, runtime_state = int(r.getSafetyMode()), int(r.getRuntimeState())
+                ts_after = float(r.getTimestamp())
+                if ts_after == ts:
+                    break
+            extra["connected"] = float(bool(r.isConnected()) and bool(self._ctrl.isConnected()))
         except RuntimeError as exc:
             raise _map_error(self.host, exc, "reading the robot state") from exc
         now = time.monotonic()

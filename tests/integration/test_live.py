@@ -127,10 +127,13 @@ def test_follow_rtde_sends_servoj_and_stops(tmp_path: Path) -> None:
     # what the run logs as sent is what the controller received, and the TCP is the controller's
     (_, last_cmd), = _messages(run, "/follow/joint_command")[-1:]
     assert np.allclose(np.asarray(last_cmd.position), state["last_servoj_q"], atol=1e-9)
-    (_, joints), = _messages(run, "/follow/joint_states")[-1:]
-    (_, pose), = _messages(run, RUN_TCP_TOPIC)[-1:]
-    p = pose.pose.position
-    assert np.allclose([p.x, p.y, p.z], fk_ur5(np.asarray(joints.position))[:3, 3], atol=1e-6)
+    # every logged cycle's TCP is the controller's pose of that cycle's joints: one sample, never two torn apart
+    joints = _messages(run, "/follow/joint_states")
+    poses = _messages(run, RUN_TCP_TOPIC)
+    assert len(joints) == len(poses) >= 600 and [t for t, _ in joints] == [t for t, _ in poses]
+    tcp_m = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for _, m in poses])
+    fk_m = np.array([fk_ur5(np.asarray(m.position))[:3, 3] for _, m in joints])
+    assert np.abs(tcp_m - fk_m).max() < 1e-6
     assert index_mcap(run).counts["/follow/target"] == summary["targets"] >= 20  # ≈ 45 on an idle machine
 
 

@@ -114,6 +114,39 @@ def _ckdtree_sor(crop: bool) -> Callable[[DepthFrame], tuple[dict[str, float], A
     return run
 
 
+def _numpy_cloud(crop: bool) -> Callable[[DepthFrame], tuple[dict[str, float], Any]]:
+    """The front end before the one-pass kernel: organized cloud in numpy, finite points, then the crop."""
+    key = "crop" if crop else "cloud"
+
+    def run(frame: DepthFrame) -> tuple[dict[str, float], Any]:
+        t0 = time.perf_counter()
+        _cloud(frame, crop)
+        return {key: (time.perf_counter() - t0) * 1e3}, None
+
+    return run
+
+
+def _open3d_cloud(crop: bool) -> Callable[[DepthFrame], tuple[dict[str, float], Any]]:
+    """open3d's depth → cloud (``create_from_depth_image``, its ``depth_max`` as the far crop), then the near crop."""
+    import open3d as o3d
+
+    info = render_frame(CameraConfig(), 0.0).info
+    K = o3d.core.Tensor([[info.fx, 0.0, info.cx], [0.0, info.fy, info.cy], [0.0, 0.0, 1.0]], o3d.core.float64)
+    key = "crop" if crop else "cloud"
+
+    def run(frame: DepthFrame) -> tuple[dict[str, float], Any]:
+        t0 = time.perf_counter()
+        image = o3d.t.geometry.Image(o3d.core.Tensor(np.ascontiguousarray(frame.depth)))
+        cloud = o3d.t.geometry.PointCloud.create_from_depth_image(
+            image, K, depth_scale=1.0 / frame.depth_unit_m, depth_max=CROP_M[1] if crop else 100.0)
+        pts = cloud.point.positions.numpy()
+        if crop:
+            pts = pts[pts[:, 2] >= CROP_M[0]]
+        return {key: (time.perf_counter() - t0) * 1e3}, None
+
+    return run
+
+
 def _exact_stages(crop: bool) -> Callable[[DepthFrame], tuple[dict[str, float], Any]]:
     def run(frame: DepthFrame) -> tuple[dict[str, float], Any]:
         pts = _cloud(frame, crop)
@@ -178,6 +211,8 @@ def main() -> None:
             "exact VG+SOR stages": _exact_stages(crop),
             "open3d VG+SOR": _open3d_chain(crop),
             "cKDTree SOR (scipy)": _ckdtree_sor(crop),
+            "numpy cloud + crop (two-step)": _numpy_cloud(crop),
+            "open3d create_from_depth_image": _open3d_cloud(crop),
         }
         results = {}
         for name, chain in chains.items():
@@ -211,6 +246,11 @@ def main() -> None:
             ratios.add_row("exact VG+SOR vs PCL VG+SOR", f"{pcl['total'] / ex_total:.1f}")
         else:
             ratios.add_row("exact VG+SOR vs PCL VG+SOR", "PCL not installed")
+        key = "crop" if crop else "cloud"
+        one_pass = float(np.median(results["exact VG+SOR (vg_sor profile)"][0][key]))
+        for name in ("numpy cloud + crop (two-step)", "open3d create_from_depth_image"):
+            other = float(np.median(results[name][0][key]))
+            ratios.add_row(f"one-pass depth → {'cropped ' if crop else ''}cloud vs {name}", f"{other / one_pass:.1f}")
         vg_sor_total = float(np.median(results["exact VG+SOR (vg_sor profile)"][0]["total"]))
         ratios.add_row("fast robust fingertip vs vg_sor profile (whole chain)", f"{vg_sor_total / fast_total:.0f}")
         console.print(ratios)

@@ -75,3 +75,71 @@ def raw_nearest(points: Float32Array) -> FloatArray | None:
     """The finite point nearest the camera (m, float64 ``(3,)``), or None for an empty/all-invalid cloud."""
     i = raw_nearest_index(points)
     return None if i is None else as_points(points)[i].astype(np.float64)
+
+
+@njit(cache=True, nogil=True)
+def _depth_points(depth, unit, rx, ry, lo, hi, out):  # type: ignore[no-untyped-def]
+    """Back-project the valid pixels of ``depth`` in row-major order; keep those with ``lo ≤ z ≤ hi`` in ``out``.
+
+    ``z = float32(d)·unit``, ``x = rx[u]·z``, ``y = ry[v]·z`` in float32, as :func:`follow.frames.depth_to_points`;
+    valid = z finite and > 0. Returns (points kept, valid points, nearest valid point's x, y, z; NaN if none), the
+    nearest by squared range in float64, first on ties, as :func:`raw_nearest`.
+    """
+    h, w = depth.shape
+    kept = 0
+    valid = 0
+    best = np.inf
+    bx = by = bz = np.float32(np.nan)
+    for v in range(h):
+        ray_y = ry[v]
+        for u in range(w):
+            z = np.float32(depth[v, u]) * unit
+            if not (math.isfinite(z) and z > 0):
+                continue
+            x = rx[u] * z
+            y = ray_y * z
+            valid += 1
+            r2 = np.float64(x) * np.float64(x) + np.float64(y) * np.float64(y) + np.float64(z) * np.float64(z)
+            if r2 < best:
+                best, bx, by, bz = r2, x, y, z
+            if lo <= z <= hi:
+                out[kept, 0] = x
+                out[kept, 1] = y
+                out[kept, 2] = z
+                kept += 1
+    return kept, valid, bx, by, bz
+
+
+def depth_points(depth: NDArray[np.generic], depth_unit_m: float, rx: Float32Array, ry: Float32Array,
+                 min_depth_m: float = -math.inf, max_depth_m: float = math.inf
+                 ) -> tuple[Float32Array, int, FloatArray | None]:
+    """Depth image → the depth-cropped cloud in one pass, without the organized cloud in between.
+
+    The same points, in the same order, as ``crop_depth(depth_to_points(frame.depth_m(), info))``, and the same
+    raw nearest point as ``raw_nearest`` of all valid points (before the crop).
+
+    Args:
+        depth: (H, W) raw depth (uint16 counts or float32 metres; other dtypes are converted to float32).
+        depth_unit_m: metres per count.
+        rx, ry: ray slopes ``(u − cx)/fx`` (W,) and ``(v − cy)/fy`` (H,), float32.
+        min_depth_m, max_depth_m: the crop on z (m); the defaults keep every valid point.
+
+    Returns:
+        ``(points (M, 3) float32 m, number of valid pixels, raw nearest point (3,) float64 m or None)``.
+    """
+    d = np.asarray(depth)
+    if d.dtype not in (np.uint16, np.float32):
+        d = d.astype(np.float32)
+    out = np.empty((d.size, 3), np.float32)
+    with np.errstate(over="ignore"):
+        lo, hi, unit = np.float32(min_depth_m), np.float32(max_depth_m), np.float32(depth_unit_m)
+    kept, valid, x, y, z = _depth_points(d, unit, rx, ry, lo, hi, out)
+    raw = None if valid == 0 else np.array([x, y, z], dtype=np.float64)
+    return out[:kept], int(valid), raw
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the depth → points kernel for uint16 and float32 depth."""
+    rays = np.zeros(2, np.float32)
+    for dtype in (np.uint16, np.float32):
+        depth_points(np.ones((2, 2), dtype), 0.001, rays, rays, 0.0, 1.0)

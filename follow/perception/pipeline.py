@@ -1,6 +1,7 @@
 """The perception pipeline the engine calls once per frame: crop → voxel → ror → sor → nearest.
 
-``backend: exact`` builds the organized cloud and runs PCL-exact filters on it; ``backend: fast`` works on the
+``backend: exact`` back-projects the depth image and crops it in one pass (the points, in the order, of PCL's organized
+cloud after removeNaN and PassThrough) and runs PCL-exact filters on them; ``backend: fast`` works on the
 depth image itself (:mod:`follow.perception.organized`). Every stage is enabled by the profile. A clock is injected
 (``timer``, seconds, e.g. ``time.perf_counter``) so this module stays free of clocks; without one ``stage_ms`` is empty.
 """
@@ -13,9 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from follow.frames import CameraInfo, DepthFrame, Float32Array, FloatArray, depth_to_points
+from follow.frames import CameraInfo, DepthFrame, Float32Array, FloatArray
+from follow.perception import cloud as cloud_points
 from follow.perception import organized, outliers
-from follow.perception.cloud import crop_depth, finite_mask, raw_nearest
+from follow.perception.cloud import crop_depth, depth_points, finite_mask, raw_nearest
 from follow.perception.nearest import NearestResult, confidence_of, robust_nearest
 from follow.perception.outliers import radius_outlier_mask, statistical_outlier_mask
 from follow.perception.voxel import voxel_grid
@@ -83,6 +85,8 @@ class Pipeline:
             organized.warm_up()
         if config.sor.enabled or config.ror.enabled:
             outliers.warm_up()
+        if config.backend == "exact" or self._needs_cloud():
+            cloud_points.warm_up()
 
     # ------------------------------------------------------------------ public
     def process(self, frame: DepthFrame) -> Detection:
@@ -141,13 +145,17 @@ class Pipeline:
         return Detection(res.point_m, res.confidence if res.point_m is not None else 0.0, raw, points, ms, res.reason)
 
     def _process_cloud(self, frame: DepthFrame) -> Detection:
+        c = self.config
         ms: dict[str, float] = {}
         clock = _Clock(self.timer, ms)
-        organized_cloud = depth_to_points(frame.depth_m(), self.info)
-        clock.lap("cloud")
-        c = self.config
-        det = run_cloud_chain(organized_cloud, c, self._density(c.voxel.leaf_m if c.voxel.enabled else None),
-                              self.timer, ms)
+        lo, hi = (c.crop.min_depth_m, c.crop.max_depth_m) if c.crop.enabled else (-math.inf, math.inf)
+        pts, n_valid, raw = depth_points(frame.depth, frame.depth_unit_m, self._rays.rx, self._rays.ry, lo, hi)
+        clock.lap("crop" if c.crop.enabled else "cloud")  # back-projection and crop are one pass
+        points: dict[str, int] = {"input": int(np.size(frame.depth)), "valid": n_valid}
+        if c.crop.enabled:
+            points["crop"] = len(pts)
+        det = _filter_and_pick(pts, c, self._density(c.voxel.leaf_m if c.voxel.enabled else None), clock, ms,
+                               points, raw)
         if not self.keep_cloud:
             det.cloud_m = None
         return det
@@ -195,6 +203,12 @@ def run_cloud_chain(cloud: Float32Array, config: PerceptionConfig, density: Call
         pts = crop_depth(pts, c.crop.min_depth_m, c.crop.max_depth_m)
         points["crop"] = len(pts)
         clock.lap("crop")
+    return _filter_and_pick(pts, c, density, clock, ms, points, raw)
+
+
+def _filter_and_pick(pts: Float32Array, c: PerceptionConfig, density: Callable[[float], float] | None,
+                     clock: _Clock, ms: dict[str, float], points: dict[str, int], raw: FloatArray | None) -> Detection:
+    """The chain after the crop: VoxelGrid → ROR → SOR → nearest on the cropped points (m), timed on ``clock``."""
     if c.voxel.enabled and len(pts):
         pts = voxel_grid(pts, c.voxel.leaf_m)
     if c.voxel.enabled:

@@ -28,6 +28,7 @@ from follow import depth_codecs, rosmsg
 from follow.cameras.scenarios import get_scenario
 from follow.cameras.scene import render_depth_m
 from follow.cameras.synthetic import render_frame
+from follow.color_images import write_color
 from follow.frames import DepthFrame
 from follow.profile import CameraConfig
 from follow.recording import (
@@ -152,6 +153,34 @@ def _kernel_ms(frames: list[DepthFrame]) -> tuple[float, float]:
     return float(np.median(enc)), float(np.median(dec))
 
 
+COLOR_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "rgbd" / "open3d_testdata" / "RGBD" / "color"
+
+
+def _real_bgrx() -> list[np.ndarray]:
+    """Real colour frames (Redwood RGB-D test data, 640×480), centre-cropped to the Kinect v2's 512×424, as BGRX."""
+    from PIL import Image
+
+    out = []
+    for path in sorted(COLOR_DIR.glob("*.jpg")):
+        rgb = np.asarray(Image.open(path).convert("RGB"))
+        y0, x0 = (rgb.shape[0] - 424) // 2, (rgb.shape[1] - 512) // 2
+        crop = rgb[y0:y0 + 424, x0:x0 + 512]
+        out.append(np.concatenate([crop[:, :, ::-1], np.zeros((424, 512, 1), np.uint8)], axis=-1))
+    return out
+
+
+def _color(frames: list[DepthFrame], colors: list[np.ndarray], path: Path, color_format: str) -> Result:
+    """rvl depth plus the registered colour (``camera.color_format``), as ``follow record --color`` writes them."""
+    rvl_compression, rvl_level = chunk_compression_for("rvl")
+    rec = McapRecorder(path, force=True, compression=rvl_compression, compression_level=rvl_level)
+
+    def write(frame: DepthFrame) -> None:
+        rec.write_depth(frame, DEPTH, INFO, "rvl")
+        write_color(rec, DEPTH, colors[frame.index % len(colors)], frame.stamp_s, frame.info.frame_id, color_format)
+
+    return _measure(write, rec.close, path, frames)
+
+
 def main() -> None:
     """Print the per-frame costs and sizes of each writer variant."""
     frames = _frames()
@@ -181,7 +210,7 @@ def main() -> None:
         meets = "yes" if cpu <= TARGET_CPU_MS and size / 1000 <= TARGET_KB else "no"
         table.add_row(name, f"{med:.2f}", f"{p95:.2f}", f"{cpu:.2f}", f"{cpu / stock_cpu:.2f}", f"{size / 1000:.1f}",
                       f"{size / stock_size:.2f}", meets)
-    console = Console()
+    console = Console(width=150)
     console.print(table)
     floor = np.mean([entropy_floor_bytes(f) for f in frames[::30]])
     console.print(f"lossless floor of this noise (entropy given the clean scene): {floor / 1000:.1f} KB/frame; "
@@ -190,6 +219,23 @@ def main() -> None:
     console.print(f"RVL on one core, frames back to back: encode {enc_ms:.2f} ms, decode {dec_ms:.2f} ms a frame (median)")
     console.print(f"targets (issue 6): ≤ {TARGET_CPU_MS:.1f} ms CPU and ≤ {TARGET_KB:.0f} KB per frame; "
                   f"\"× stock\" is against mcap's Writer with zstd; rvl topic: {compressed_depth_topic(DEPTH)}")
+    colors = _real_bgrx()
+    if not colors:
+        console.print(f"registered colour: skipped (no colour frames in {COLOR_DIR})")
+        return
+    color_table = Table(title=f"rvl depth + registered colour (--color), {len(colors)} real 512×424 colour frames "
+                              "(Redwood) cycled, 30 Hz")
+    depth_only = dict(rows)[f"follow rvl, {rvl_compression} {rvl_level} (--depth-format rvl)"]
+    for col in ("colour", "caller median ms", "CPU ms/frame", "KB/frame", "colour's CPU ms", "colour's KB"):
+        color_table.add_column(col, justify="left" if col == "colour" else "right")
+    with tempfile.TemporaryDirectory() as tmp:
+        for fmt, label in (("raw", "raw bgra8 Image"), ("jpeg", "jpeg q90 CompressedImage")):
+            med, _, cpu, size = _color(frames, colors, Path(tmp) / f"c_{fmt}.mcap", fmt)
+            color_table.add_row(label, f"{med:.2f}", f"{cpu:.2f}", f"{size / 1000:.1f}", f"{cpu - depth_only[2]:.2f}",
+                                f"{(size - depth_only[3]) / 1000:.1f}")
+    console.print(color_table)
+    console.print("colour's share = the row minus the rvl depth-only row above (same frames, same run); five real "
+                  "images cycled: zstd finds repeats a live stream would not have, so raw colour is smaller here")
 
 
 if __name__ == "__main__":

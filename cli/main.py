@@ -59,6 +59,8 @@ def record_cmd(
     seed: Annotated[int | None, typer.Option("--seed", help="Synthetic noise seed.")] = None,
     depth_format: Annotated[str | None, typer.Option(
         "--depth-format", help="raw: sensor_msgs/Image (default); rvl: lossless compressedDepth, ≈40 % smaller files.")] = None,
+    color: Annotated[str | None, typer.Option(
+        "--color", help="kinect2: also record the registered colour, raw (bgra8 Image) or jpeg (CompressedImage).")] = None,
     reference_robot: Annotated[str | None, typer.Option(
         "--reference-robot", help="rtde://HOST: log that robot's TCP pose (RTDE) into the recording as the reference.")] = None,
     profile: ProfileOpt = "robust",
@@ -81,6 +83,8 @@ def record_cmd(
         extra.append(f"camera.seed={seed}")
     if depth_format is not None:
         extra.append(f"camera.depth_format={depth_format}")
+    if color is not None:
+        extra += ["camera.registered_color=true", f"camera.color_format={color}"]
     if reference_robot is not None:
         extra.append("camera.realtime=true")  # the robot moves in real time: so must the camera
     prof = resolve_profile(profile, overrides, extra)

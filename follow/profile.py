@@ -70,6 +70,10 @@ class CameraConfig:
     # pace a recorded or synthetic stream at its own clock, dropping (and counting) frames the consumer is late for
     realtime: bool = False
     registered_color: bool = False  # kinect2: also record colour registered to the depth image
+    # how `follow record` stores that colour: "raw" bgra8 sensor_msgs/Image (868 KB a frame), or "jpeg"
+    # CompressedImage "bgr8; jpeg compressed bgr8" on <colour topic>/compressed (≈ 35 KB, ≈ 1 ms; lossy)
+    color_format: Literal["raw", "jpeg"] = "raw"
+    color_jpeg_quality: int = _f(90, 1, 100)
     # how `follow record` stores depth: "raw" sensor_msgs/Image, or "rvl" lossless compressedDepth (≈40 % smaller files)
     depth_format: Literal["raw", "rvl"] = "raw"
     stream_width_px: int = _f(0, 0, 4096)  # realsense: depth stream size (0: the device's default)

@@ -7,12 +7,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
-from follow import rosmsg
 from follow.cameras import open_camera
+from follow.color_images import BYTES_PER_COLOR_FRAME_ESTIMATE, write_color
 from follow.errors import FollowError
 from follow.evaluate import Trajectory
 from follow.frames import DepthFrame
@@ -39,20 +39,12 @@ BYTES_PER_FRAME_ESTIMATE_RVL = 200_000  # the same, RVL-coded (≈121 KB measure
 UNBOUNDED_ESTIMATE_S = 10.0  # free space demanded up front when the session length is unknown (live camera)
 
 
-def color_topic_for(depth_topic: str) -> str:
-    """The registered colour topic beside a depth topic (iai_kinect2: ``/kinect2/sd/image_color_rect``)."""
-    return depth_topic.rsplit("/", 1)[0] + "/image_color_rect"
-
-
-def bgra_image_msg(bgrx: np.ndarray, stamp_s: float, frame_id: str) -> Any:
-    """sensor_msgs/Image ``bgra8`` of an (H, W, 4) uint8 image (libfreenect2's registered colour is BGRX)."""
-    t = rosmsg.typestore().types
-    ns = max(0, round(stamp_s * 1e9))
-    header = t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
-                                      frame_id=frame_id)
-    h, w = bgrx.shape[:2]
-    return t[rosmsg.IMAGE](header=header, height=h, width=w, encoding="bgra8", is_bigendian=0, step=w * 4,
-                           data=np.ascontiguousarray(bgrx, dtype=np.uint8).reshape(-1))
+def bytes_per_frame_estimate(camera: CameraConfig) -> int:
+    """On-disk bytes one recorded frame takes, with margin: depth in ``depth_format``, colour when recorded."""
+    per_frame = BYTES_PER_FRAME_ESTIMATE_RVL if camera.depth_format == "rvl" else BYTES_PER_FRAME_ESTIMATE
+    if camera.registered_color:
+        per_frame += BYTES_PER_COLOR_FRAME_ESTIMATE[camera.color_format]
+    return per_frame
 
 
 def expected_frames(camera: CameraConfig) -> int | None:
@@ -151,8 +143,7 @@ def record(profile: Profile, output: str | Path, *, force: bool = False, progres
     check_writable(out, force)
     n_expected = expected_frames(cam)
     n_space = n_expected if n_expected is not None else int(UNBOUNDED_ESTIMATE_S * cam.fps_hz)
-    per_frame = BYTES_PER_FRAME_ESTIMATE_RVL if cam.depth_format == "rvl" else BYTES_PER_FRAME_ESTIMATE
-    check_free_space(out, n_space * per_frame)
+    check_free_space(out, n_space * bytes_per_frame_estimate(cam))
     compression, level = chunk_compression_for(cam.depth_format)
     depth_topic = compressed_depth_topic(cam.depth_topic_name) if cam.depth_format == "rvl" else cam.depth_topic_name
     camera = open_camera(cam)
@@ -178,8 +169,8 @@ def record(profile: Profile, output: str | Path, *, force: bool = False, progres
             recorder.write_depth(frame, cam.depth_topic_name, cam.info_topic_name, cam.depth_format)
             color = getattr(camera, "registered_bgrx", None) if cam.registered_color else None
             if color is not None:
-                recorder.write(color_topic_for(cam.depth_topic_name), rosmsg.IMAGE,
-                               bgra_image_msg(color, frame.stamp_s, frame.info.frame_id), frame.stamp_s)
+                write_color(recorder, cam.depth_topic_name, color, frame.stamp_s, frame.info.frame_id,
+                            cam.color_format, cam.color_jpeg_quality)
             if frame.true_tip_m is not None:
                 recorder.write_point(TRUE_TIP_TOPIC, frame.stamp_s, frame.true_tip_m, frame.info.frame_id)
                 stamps.append(frame.stamp_s)

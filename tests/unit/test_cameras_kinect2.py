@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import io
 import itertools
 import sys
 import types
@@ -11,12 +12,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from follow.cameras import open_camera
 from follow.cameras.kinect2 import Kinect2Camera, camera_info_from_ir_params, depth_mm_from_frame
 from follow.errors import ConfigError, DeviceError
-from follow.profile import CameraConfig
-from follow.recording import index_mcap, open_recording
+from follow.profile import CameraConfig, load_profile
+from follow.recording import index_mcap, iter_messages, open_recording
 from tests.conftest import run_cli_json
 
 W, H = 512, 424
@@ -77,7 +79,14 @@ class FakeRegistration:
 
     def apply(self, color: FakeFrame, depth: FakeFrame, undistorted: FakeFrame, registered: FakeFrame) -> None:
         undistorted.data[:] = depth.data
-        registered.data[:] = 7
+        registered.data[:] = fake_registered_bgrx().reshape(-1)
+
+
+def fake_registered_bgrx() -> np.ndarray:
+    """The registered colour the fake produces: smooth BGRX gradients (blue along u, green along v, red constant)."""
+    v, u = np.mgrid[0:H, 0:W]
+    return np.stack([u * 255 // (W - 1), v * 255 // (H - 1), np.full_like(u, 200), np.zeros_like(u)],
+                    axis=-1).astype(np.uint8)
 
 
 def make_lib(n_devices: int = 1, sequences: list[int] | None = None, pipelines: tuple[str, ...] = ("Cpu", "OpenGL"),
@@ -208,8 +217,39 @@ def test_record_then_replay_through_the_same_engine(monkeypatch: pytest.MonkeyPa
     assert summary["frames"] == 10 and summary["dropped_frames"] == 0
     topics = index_mcap(out).topics
     assert topics["/kinect2/sd/image_color_rect"] == "sensor_msgs/msg/Image"
+    color = next(m for *_, m in iter_messages(out, {"/kinect2/sd/image_color_rect"}))
+    assert (color.encoding, color.width, color.height, color.step) == ("bgra8", W, H, 4 * W)
+    assert np.array_equal(np.asarray(color.data).reshape(H, W, 4), fake_registered_bgrx())
     reader = open_recording(out)
     frames = list(reader.frames())
     assert reader.info.fx == pytest.approx(365.1) and frames[2].depth[0, 300] == 1520
     replay = run_cli_json("replay", str(out), "-o", str(tmp_path / "run.mcap"))
     assert replay["frames"] == 10
+
+
+def test_registered_colour_as_jpeg_is_a_compressed_image_beside_the_depth(monkeypatch: pytest.MonkeyPatch,
+                                                                         tmp_path: Path) -> None:
+    """`--color jpeg`: image_transport's compressed colour topic, ≈ 25× smaller, decoding to the device's image."""
+    monkeypatch.setitem(sys.modules, "pylibfreenect2", make_lib(sequences=list(range(40))))
+    raw, jpeg = tmp_path / "raw.mcap", tmp_path / "jpeg.mcap"
+    run_cli_json("record", "--camera", "kinect2", "--duration", "0.3", "-o", str(raw), "--color", "raw")
+    summary = run_cli_json("record", "--camera", "kinect2", "--duration", "0.3", "-o", str(jpeg), "--color", "jpeg")
+    assert summary["frames"] == 10
+    topics = index_mcap(jpeg).topics
+    assert topics["/kinect2/sd/image_color_rect/compressed"] == "sensor_msgs/msg/CompressedImage"
+    assert "/kinect2/sd/image_color_rect" not in topics
+    colors = [m for *_, m in iter_messages(jpeg, {"/kinect2/sd/image_color_rect/compressed"})]
+    assert len(colors) == 10 and colors[0].format == "bgr8; jpeg compressed bgr8"
+    decoded = np.asarray(Image.open(io.BytesIO(bytes(colors[0].data))))  # RGB
+    want = fake_registered_bgrx()[:, :, 2::-1].astype(int)
+    assert decoded.shape == (H, W, 3) and np.abs(decoded.astype(int) - want).mean() < 2.0
+    color_topics = {"/kinect2/sd/image_color_rect", "/kinect2/sd/image_color_rect/compressed"}
+    per_frame = [sum(len(bytes(m.data)) for *_, m in iter_messages(p, color_topics)) / 10 for p in (raw, jpeg)]
+    assert per_frame[0] == W * H * 4 and per_frame[1] < per_frame[0] / 25
+    replay = run_cli_json("replay", str(jpeg), "-o", str(tmp_path / "run.mcap"))
+    assert replay["frames"] == 10
+
+
+def test_colour_format_is_checked_by_the_profile() -> None:
+    with pytest.raises(ConfigError, match=r"camera\.color_format"):
+        load_profile("robust", ["camera.color_format=png"])

@@ -96,7 +96,7 @@ def finish(summary: LiveSummary, as_json: bool, title: str) -> None:
 
 
 def follow_cmd(
-    camera: Annotated[str, typer.Option("--camera", help="synthetic | kinect2 | realsense | mcap:FILE")] = "synthetic",
+    camera: Annotated[str, typer.Option("--camera", help="synthetic | kinect2 | realsense | mcap:FILE | bag:FILE")] = "synthetic",
     robot: Annotated[str, typer.Option("--robot", help="sim (real-time simulator) | rtde://HOST")] = "sim",
     record: Annotated[Path | None, typer.Option("--record", help="Write the run (ROS 2 MCAP) here.")] = None,
     duration: Annotated[float | None, typer.Option("--duration", help="Stop after this many seconds.")] = None,

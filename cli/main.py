@@ -105,7 +105,7 @@ def record_cmd(
 
 @app.command("replay")
 def replay_cmd(
-    recording: Annotated[Path, typer.Argument(help="A depth recording (ROS 2 MCAP).")],
+    recording: Annotated[Path, typer.Argument(help="A depth recording: ROS 2 MCAP, ROS 1 .bag or ROS 2 bag.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="The run MCAP to write.")],
     profile: ProfileOpt = "robust",
     overrides: SetOpt = None,

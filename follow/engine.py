@@ -197,17 +197,22 @@ def replay(profile: Profile, recording: str | Path, output: str | Path, *, force
            depth_topic: str | None = None, progress: Progress | None = None, tail_s: float = 0.5) -> SessionSummary:
     """Send every frame of ``recording`` through the engine onto the simulated robot; write the run to ``output``.
 
+    ``recording``: a ROS 2 MCAP, or a ROS 1 / ROS 2 bag (played as ``follow import`` would convert it).
+
     Simulated time follows the recording's clock (``profile.run.rate`` 0: as fast as possible; 1.0: real time).
     After the last frame the control loop runs ``tail_s`` more seconds (the envelope's stale-target halt stops it).
     """
+    from follow.cameras import recorded_type
+    from follow.cameras.bag import BagCamera
     from follow.cameras.mcap import McapCamera
     from follow.robots.sim import SimRobot
 
     if profile.robot.type != "sim":
         raise FollowError(f"replay on robot.type {profile.robot.type!r} needs the live loop",
                           "use `follow replay --robot rtde://HOST`, which runs the real-time loop")
-    camera = McapCamera(str(recording), depth_topic)
-    total = camera.reader.frame_count
+    camera: McapCamera | BagCamera = (BagCamera(recording, depth_topic) if recorded_type(str(recording)) == "bag"
+                                      else McapCamera(str(recording), depth_topic))
+    total = camera.frame_count
     robot = SimRobot(profile.robot)
     run = RunLog(output, profile.to_yaml(), force=force, camera_frame=camera.info.frame_id, source=str(recording))
     summary = SessionSummary(output=Path(output))

@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from follow.cameras import recorded_type
 from follow.control_loop import COL, ControlLoop, LoopLog, LoopResult
 from follow.engine import EngineCore, SessionSummary, stage_statistics
 from follow.errors import ConfigError, DeviceError, FollowError
@@ -179,8 +180,8 @@ def camera_description(camera: CameraConfig) -> str:
     """``synthetic:thesis-xyz``, ``mcap:PATH``, ``kinect2``, …"""
     if camera.type == "synthetic":
         return f"synthetic:{camera.scenario}"
-    if camera.type == "mcap":
-        return f"mcap:{camera.path}"
+    if camera.type in ("mcap", "bag"):
+        return f"{camera.type}:{camera.path}"
     return camera.type + (f":{camera.serial}" if camera.serial else "")
 
 
@@ -370,7 +371,7 @@ class _Session:
                 if profile.camera.type == "synthetic":  # rendered at the time it is due, as a device would
                     self.pacer = SyntheticClock(profile.camera)
                     frames = self.pacer.frames(first.index + 1, stop_capture)
-                elif profile.camera.type == "mcap":
+                elif profile.camera.type in ("mcap", "bag"):  # recordings play at their own clock
                     from follow.record import RealtimePacer
 
                     self.pacer = RealtimePacer(1.0 / profile.camera.fps_hz)
@@ -597,17 +598,17 @@ def run_live(profile: Profile, output: str | Path | None = None, *, force: bool 
 
 
 def parse_camera(text: str) -> list[str]:
-    """``--camera`` → profile overrides: ``synthetic``, ``kinect2``, ``realsense``, ``mcap:FILE``."""
+    """``--camera`` → profile overrides: ``synthetic``, ``kinect2``, ``realsense``, ``mcap:FILE``, ``bag:FILE``."""
     kind, _, rest = text.partition(":")
-    if kind == "mcap":
+    if kind in ("mcap", "bag"):
         if not rest:
-            raise ConfigError("--camera mcap: needs a file", "write --camera mcap:recording.mcap")
-        if not Path(rest).is_file():
-            raise ConfigError(f"--camera {text}: {rest} does not exist", "give an existing MCAP recording")
-        return ["camera.type=mcap", f"camera.path={rest}"]
+            raise ConfigError(f"--camera {kind}: needs a file", f"write --camera {kind}:recording.{kind}")
+        if not Path(rest).exists():
+            raise ConfigError(f"--camera {text}: {rest} does not exist", "give an existing recording")
+        return [f"camera.type={kind}", f"camera.path={rest}"]
     if kind in ("synthetic", "kinect2", "realsense") and not rest:
         return [f"camera.type={kind}"]
-    raise ConfigError(f"--camera {text!r} is not a camera", "use synthetic, kinect2, realsense or mcap:FILE")
+    raise ConfigError(f"--camera {text!r} is not a camera", "use synthetic, kinect2, realsense, mcap:FILE or bag:FILE")
 
 
 def parse_robot(text: str) -> list[str]:
@@ -627,9 +628,9 @@ def replay_live(profile: Profile, recording: str | Path, output: str | Path, *, 
     """``follow replay --robot rtde://HOST``: play ``recording`` as a live camera (paced by its stamps) into the
     live loop on the profile's robot; the arm settles 0.5 s after the last frame, then stops. ``move_to_start``:
     first move to ``robot.q_start_deg`` (where the offline replay starts the simulated arm)."""
-    if not Path(recording).is_file():
-        raise ConfigError(f"{recording} does not exist", "give an existing MCAP recording")
-    camera = dataclasses.replace(profile.camera, type="mcap", path=str(recording), depth_topic=depth_topic,
-                                 realtime=True)
+    if not Path(recording).exists():
+        raise ConfigError(f"{recording} does not exist", "give an existing MCAP recording or bag")
+    camera = dataclasses.replace(profile.camera, type=recorded_type(str(recording)), path=str(recording),
+                                 depth_topic=depth_topic, realtime=True)
     return run_live(profile.replace(camera=camera), output, force=force, tail_s=0.5, status=status,
                     move_to_start=move_to_start)

@@ -55,7 +55,7 @@ class CameraConfig:
     ``kinect2`` / ``realsense`` are live devices.
     """
 
-    type: Literal["synthetic", "mcap", "kinect2", "realsense"] = "synthetic"
+    type: Literal["synthetic", "mcap", "bag", "kinect2", "realsense"] = "synthetic"
     scenario: Literal["thesis-xyz", "lissajous", "steps", "still"] = "thesis-xyz"
     duration_s: float | None = _f(None, gt=0.0, hi=3600.0, unit="s")
     fps_hz: float = _f(30.0, gt=0.0, hi=120.0, unit="Hz")

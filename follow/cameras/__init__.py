@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal
 
 from follow.cameras.base import Camera
 from follow.errors import ConfigError
@@ -14,6 +14,7 @@ from follow.profile import CameraConfig
 BACKENDS: dict[str, str] = {
     "synthetic": "follow.cameras.synthetic:open_synthetic",
     "mcap": "follow.cameras.mcap:open_mcap",
+    "bag": "follow.cameras.bag:open_bag_camera",
     "kinect2": "follow.cameras.kinect2:open_kinect2",
     "realsense": "follow.cameras.realsense:open_realsense",
 }
@@ -30,4 +31,11 @@ def open_camera(config: CameraConfig) -> Camera:
     return camera
 
 
-__all__ = ["BACKENDS", "Camera", "open_camera"]
+def recorded_type(path: str) -> Literal["bag", "mcap"]:
+    """The camera type that plays ``path``: "bag" for a ROS 1 / ROS 2 bag, else "mcap" (which names what is wrong)."""
+    from follow.cameras.bag import bag_kind
+
+    return "bag" if bag_kind(path) is not None else "mcap"
+
+
+__all__ = ["BACKENDS", "Camera", "open_camera", "recorded_type"]

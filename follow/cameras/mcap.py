@@ -27,6 +27,11 @@ class McapCamera:
         return self._reader.skipped_frames
 
     @property
+    def frame_count(self) -> int:
+        """Depth messages in the recording (an upper bound on the frames)."""
+        return self._reader.frame_count
+
+    @property
     def reader(self) -> RecordingReader:
         """The underlying reader (topics, metadata)."""
         return self._reader

@@ -45,7 +45,7 @@ def open_source(src: str | Path, options: ImportOptions | None = None, kind: str
     raise RecordingError(f"unknown source kind {kind!r}", f"use one of {', '.join(KINDS)}")
 
 
-def _normalised(frame: DepthFrame) -> DepthFrame:
+def normalised_frame(frame: DepthFrame) -> DepthFrame:
     """Depth as 16UC1 millimetres when that is exact, else float32 metres (what the MCAP Image can carry losslessly)."""
     if frame.depth.dtype == np.uint16 and abs(frame.depth_unit_m - 0.001) < 1e-12:
         return frame
@@ -77,7 +77,7 @@ def import_source(src: str | Path, output: str | Path, options: ImportOptions | 
     if first is None:
         raise RecordingError(f"{src_path} yielded no usable depth frame ({source.skipped} skipped)",
                              "see the warnings above; check --depth-topic and the intrinsics")
-    first = _normalised(first)
+    first = normalised_frame(first)
     if opts.depth_format == "rvl" and first.depth.dtype != np.uint16:
         raise RecordingError(f"{src_path} has depth that is not whole millimetres (unit {first.depth_unit_m:g} m): "
                              "rvl stores millimetres only", "import it with --depth-format raw (float metres)")
@@ -89,7 +89,7 @@ def import_source(src: str | Path, output: str | Path, options: ImportOptions | 
     with McapRecorder(out, force=force, metadata=meta, compression=compression, compression_level=level) as rec:
         frame: DepthFrame | None = first
         while frame is not None:
-            rec.write_depth(_normalised(frame), opts.depth_topic_name, opts.info_topic_name, opts.depth_format)
+            rec.write_depth(normalised_frame(frame), opts.depth_topic_name, opts.info_topic_name, opts.depth_format)
             summary.frames += 1
             summary.duration_s = frame.stamp_s - t_first
             summary.width, summary.height = frame.info.width, frame.info.height

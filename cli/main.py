@@ -147,10 +147,13 @@ def replay_cmd(
 
 @app.command("evaluate")
 def evaluate_cmd(
-    reference: Annotated[Path, typer.Argument(help="Reference: CSV t,x,y,z, TUM text, or an MCAP with a PoseStamped reference.")],
-    run: Annotated[Path, typer.Argument(help="The run MCAP (its /follow/tcp_pose), or a CSV/TUM trajectory.")],
+    reference: Annotated[Path, typer.Argument(
+        help="Reference: CSV t,x,y,z, TUM text, or an MCAP / ROS bag with a PoseStamped reference.")],
+    run: Annotated[Path, typer.Argument(help="The run MCAP (its /follow/tcp_pose), a CSV/TUM trajectory, or a bag.")],
     plot: Annotated[Path | None, typer.Option("--plot", help="Write reference vs robot per axis to this image.")] = None,
-    ref_topic: Annotated[str | None, typer.Option("--ref-topic", help="PoseStamped topic of an MCAP reference.")] = None,
+    ref_topic: Annotated[str | None, typer.Option("--ref-topic", help="PoseStamped topic of an MCAP / bag reference.")] = None,
+    run_topic: Annotated[str | None, typer.Option(
+        "--run-topic", help="PoseStamped topic of the run (default /follow/tcp_pose).")] = None,
     max_lag: Annotated[float, typer.Option("--max-lag", help="Largest lag searched, s.")] = 1.0,
     as_json: JsonOpt = False,
 ) -> None:
@@ -159,7 +162,7 @@ def evaluate_cmd(
     from follow.trajectories import RUN_TCP_TOPIC, load_joint_commands, load_trajectory
 
     ref = load_trajectory(reference, ref_topic)
-    robot = load_trajectory(run, RUN_TCP_TOPIC)
+    robot = load_trajectory(run, run_topic or RUN_TCP_TOPIC)
     ev = evaluate(ref, robot, max_lag_s=max_lag)
     commands = load_joint_commands(run)
     smooth = joint_smoothness(*commands) if commands is not None else None

@@ -1,9 +1,11 @@
-"""Reading and writing trajectories: CSV ``t,x,y,z``, TUM text, or a PoseStamped topic of an MCAP."""
+"""Reading and writing trajectories: CSV ``t,x,y,z``, TUM text, or a PoseStamped topic of an MCAP or a ROS bag."""
 
 from __future__ import annotations
 
 import csv
+from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -52,29 +54,46 @@ def _read_tum(path: Path) -> Trajectory:
     return Trajectory(data[:, 0], data[:, 1:4])
 
 
-def _read_mcap(path: Path, topic: str | None) -> Trajectory:
-    index = index_mcap(path)
-    poses = [t for t, s in index.topics.items() if s == rosmsg.POSE_STAMPED]
+def _pose_topic(path: Path, topics: dict[str, str], topic: str | None) -> str:
+    """The PoseStamped topic to read: ``topic``, else follow's reference or TCP topic, else the only one there is."""
+    poses = [t for t, s in topics.items() if s == rosmsg.POSE_STAMPED]
     if topic is None:
         for preferred in (REFERENCE_POSE_TOPIC, RUN_TCP_TOPIC):
-            if preferred in index.topics:
-                topic = preferred
-                break
-        else:
-            if len(poses) != 1:
-                raise RecordingError(f"{path} has {len(poses)} PoseStamped topics ({', '.join(poses) or 'none'})",
-                                     "name the one to use as reference (TOPIC) or give a CSV/TUM file")
-            topic = poses[0]
-    if index.topics.get(topic) != rosmsg.POSE_STAMPED:
+            if preferred in topics:
+                return preferred
+        if len(poses) != 1:
+            raise RecordingError(f"{path} has {len(poses)} PoseStamped topics ({', '.join(poses) or 'none'})",
+                                 "name the one to use (--ref-topic / --run-topic) or give a CSV/TUM file")
+        return poses[0]
+    if topics.get(topic) != rosmsg.POSE_STAMPED:
         raise RecordingError(f"{path} has no PoseStamped topic {topic}",
                              f"PoseStamped topics found: {', '.join(poses) or 'none'}")
+    return topic
+
+
+def _poses(path: Path, topic: str, messages: Iterable[Any]) -> Trajectory:
+    """Header stamps (s) and positions (m) of PoseStamped messages (undecodable ones, None, are skipped)."""
     ts, ps = [], []
-    for _, _, _, msg in iter_messages(path, {topic}):
-        ts.append(rosmsg.stamp_of(msg))
-        ps.append(rosmsg.pose_position(msg))
+    for msg in messages:
+        if msg is not None:
+            ts.append(rosmsg.stamp_of(msg))
+            ps.append(rosmsg.pose_position(msg))
     if not ts:
         raise RecordingError(f"{path}: topic {topic} holds no readable messages", "check the recording")
     return Trajectory(np.array(ts), np.array(ps))
+
+
+def _read_mcap(path: Path, topic: str | None) -> Trajectory:
+    chosen = _pose_topic(path, index_mcap(path).topics, topic)
+    return _poses(path, chosen, (msg for *_, msg in iter_messages(path, {chosen})))
+
+
+def _read_bag(path: Path, topic: str | None) -> Trajectory:
+    from follow.importers.bags import RosbagsMessages
+
+    bag = RosbagsMessages(path)
+    chosen = _pose_topic(path, bag.topics, topic)
+    return _poses(path, chosen, (msg for *_, msg in bag.messages({chosen})))
 
 
 def load_joint_commands(run: str | Path, topic: str = "/follow/joint_command") -> tuple[np.ndarray, np.ndarray] | None:
@@ -93,8 +112,13 @@ def load_joint_commands(run: str | Path, topic: str = "/follow/joint_command") -
 
 
 def load_trajectory(path: str | Path, topic: str | None = None) -> Trajectory:
-    """Load a trajectory from CSV, TUM text or MCAP (a PoseStamped topic: the reference or the run's TCP)."""
+    """Load a trajectory from CSV, TUM text, an MCAP or a ROS 1 / ROS 2 bag (a PoseStamped topic: ``topic``, else
+    the reference or the run's TCP, else the only PoseStamped topic). Stamps in seconds, positions in metres."""
     p = Path(path)
+    from follow.cameras.bag import bag_kind
+
+    if p.exists() and bag_kind(p) is not None:
+        return _read_bag(p, topic)
     if not p.is_file():
         raise RecordingError(f"{p} does not exist", "check the path")
     with open(p, "rb") as f:

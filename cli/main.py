@@ -155,15 +155,23 @@ def evaluate_cmd(
     run_topic: Annotated[str | None, typer.Option(
         "--run-topic", help="PoseStamped topic of the run (default /follow/tcp_pose).")] = None,
     max_lag: Annotated[float, typer.Option("--max-lag", help="Largest lag searched, s.")] = 1.0,
+    associate: Annotated[str, typer.Option(
+        "--associate", help="interpolate: the run at every reference time (default); nearest: evo's nearest-time "
+                            "pairs within --max-diff (evo_ape's numbers).")] = "interpolate",
+    max_diff: Annotated[float, typer.Option("--max-diff", help="nearest: largest time gap of a pair, s.")] = 0.01,
     as_json: JsonOpt = False,
 ) -> None:
     """Per-axis accuracy (100 − MAPE, thesis Eq. 4.2), RMSE, p95/max error (mm) and lag (s)."""
-    from follow.evaluate import evaluate, joint_smoothness
+    from follow.evaluate import ASSOCIATIONS, evaluate, joint_smoothness
     from follow.trajectories import RUN_TCP_TOPIC, load_joint_commands, load_trajectory
 
     ref = load_trajectory(reference, ref_topic)
     robot = load_trajectory(run, run_topic or RUN_TCP_TOPIC)
-    ev = evaluate(ref, robot, max_lag_s=max_lag)
+    if associate not in ASSOCIATIONS:
+        raise ConfigError(f"--associate {associate!r} is unknown", f"use one of {', '.join(ASSOCIATIONS)}")
+    if not max_diff > 0:
+        raise ConfigError(f"--max-diff {max_diff} must be positive", "give the largest time gap in seconds, e.g. 0.01")
+    ev = evaluate(ref, robot, max_lag_s=max_lag, association=associate, max_diff_s=max_diff)
     commands = load_joint_commands(run)
     smooth = joint_smoothness(*commands) if commands is not None else None
     if plot is not None:

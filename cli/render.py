@@ -74,7 +74,9 @@ def evaluation_table(ev: Evaluation, title: str = "Accuracy per axis") -> Table:
                       f"{a.mape_pct:.3f}" if a.mape_pct is not None else "undefined",
                       f"{a.rmse_mm:.2f}", f"{a.p95_mm:.2f}", f"{a.max_mm:.2f}")
     lag = f"{ev.lag_s * 1000:.1f} ms" if ev.lag_s is not None else f"n/a ({ev.lag_note})"
-    table.caption = f"3-D RMSE {ev.rmse_3d_mm:.2f} mm · lag {lag} · {ev.samples} samples over " \
+    e = ev.error_3d_mm
+    table.caption = f"3-D error: RMSE {ev.rmse_3d_mm:.2f} mm, mean {e['mean']:.2f}, median {e['median']:.2f}, " \
+                    f"max {e['max']:.2f} mm · lag {lag} · {ev.samples} samples ({ev.association}) over " \
                     f"{ev.overlap_s[1] - ev.overlap_s[0]:.1f} s"
     return table
 

@@ -1,7 +1,13 @@
 """How well the robot followed: per-axis MAPE (thesis Eq. 4.2), accuracy, RMSE / max / p95 error and lag.
 
-Association is by time stamp: the robot trajectory is linearly interpolated at every reference time inside the
-overlap of the two. MAPE = 100 % / N · Σ |A_n − F_n| / |A_n| with A the reference and F the robot; accuracy =
+Association is by time stamp, one of two ways (``association``):
+
+- ``interpolate`` (default): the robot trajectory is linearly interpolated at every reference time inside the
+  overlap of the two (a 500 Hz TCP log against a 30 Hz reference loses nothing);
+- ``nearest``: evo's ``nearest_time`` synchronisation — every pose of the trajectory with fewer poses is paired with
+  the pose of the other nearest in time (the earlier one on a tie) when they are at most ``max_diff_s`` apart, so
+  the 3-D error statistics equal ``evo_ape`` without alignment (tested on the TUM and ROS files evo ships).
+ MAPE = 100 % / N · Σ |A_n − F_n| / |A_n| with A the reference and F the robot; accuracy =
 100 % − MAPE. MAPE divides by the reference, so an axis whose reference comes near 0 makes it meaningless: such an
 axis is reported with ``mape_pct = None`` and a reason instead of a huge or infinite number.
 """
@@ -11,12 +17,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from follow.errors import RecordingError
 from follow.frames import FloatArray
 
 AXES = ("x", "y", "z")
 MAPE_MIN_ABS_REFERENCE_M = 0.005
+ASSOCIATIONS = ("interpolate", "nearest")
+DEFAULT_MAX_DIFF_S = 0.01  # evo's default for nearest-time association
 
 
 @dataclass(frozen=True)
@@ -74,6 +83,8 @@ class Evaluation:
     lag_s: float | None
     lag_note: str = ""
     warnings: list[str] = field(default_factory=list)
+    error_3d_mm: dict[str, float] = field(default_factory=dict)  # mean, median, std (population), min, max, p95
+    association: str = "interpolate"
 
     def axis(self, name: str) -> AxisScore:
         """The score of axis ``x``, ``y`` or ``z``."""
@@ -85,7 +96,8 @@ class Evaluation:
             "axes": {a.axis: {"mape_pct": a.mape_pct, "accuracy_pct": a.accuracy_pct, "rmse_mm": a.rmse_mm,
                               "max_mm": a.max_mm, "p95_mm": a.p95_mm, "mean_abs_mm": a.mean_abs_mm, "note": a.note}
                      for a in self.axes},
-            "rmse_3d_mm": self.rmse_3d_mm, "samples": self.samples, "overlap_s": list(self.overlap_s),
+            "rmse_3d_mm": self.rmse_3d_mm, "error_3d_mm": dict(self.error_3d_mm), "samples": self.samples,
+            "association": self.association, "overlap_s": list(self.overlap_s),
             "lag_s": self.lag_s, "lag_note": self.lag_note, "warnings": self.warnings,
         }
 
@@ -176,17 +188,53 @@ def estimate_lag_s(reference: Trajectory, robot: Trajectory, max_lag_s: float = 
     return best, note
 
 
-def evaluate(reference: Trajectory, robot: Trajectory, max_lag_s: float = 1.0) -> Evaluation:
-    """Score ``robot`` against ``reference`` (both in the robot base frame, metres, the same clock)."""
+def nearest_pairs(reference: Trajectory, robot: Trajectory, max_diff_s: float = DEFAULT_MAX_DIFF_S
+                  ) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Indices (reference, robot) of evo's nearest-time pairs: each pose of the shorter trajectory with the nearest
+    pose in time of the longer one (the earlier on a tie), kept when at most ``max_diff_s`` apart."""
+    robot_longer = robot.t_s.size > reference.t_s.size
+    short, long = (reference.t_s, robot.t_s) if robot_longer else (robot.t_s, reference.t_s)
+    right = np.clip(np.searchsorted(long, short), 0, long.size - 1)
+    left = np.clip(right - 1, 0, long.size - 1)
+    d_left, d_right = np.abs(long[left] - short), np.abs(long[right] - short)
+    nearest = np.where(d_left <= d_right, left, right)
+    keep = np.minimum(d_left, d_right) <= max_diff_s
+    i_short, i_long = np.flatnonzero(keep), nearest[keep]
+    return (i_short, i_long) if robot_longer else (i_long, i_short)
+
+
+def _associated(reference: Trajectory, robot: Trajectory, association: str, max_diff_s: float
+                ) -> tuple[FloatArray, FloatArray, FloatArray, list[str]]:
+    """Times (s), reference and robot positions (m) of the associated samples, and what was left out."""
     lo, hi = overlap(reference, robot)
-    inside = (reference.t_s >= lo) & (reference.t_s <= hi)
-    t = reference.t_s[inside]
-    a = reference.p_m[inside]
-    f = robot.at(t)
+    if association == "interpolate":
+        inside = (reference.t_s >= lo) & (reference.t_s <= hi)
+        left_out = reference.t_s.size - int(inside.sum())
+        notes = [f"{left_out} reference samples lie outside the run and were ignored"] if left_out else []
+        t = reference.t_s[inside]
+        return t, reference.p_m[inside], robot.at(t), notes
+    if association == "nearest":
+        i_ref, i_robot = nearest_pairs(reference, robot, max_diff_s)
+        if i_ref.size < 2:
+            raise RecordingError(f"only {i_ref.size} pose pairs lie within {max_diff_s:g} s of each other",
+                                 "raise --max-diff, or use --associate interpolate")
+        fewer = min(reference.t_s.size, robot.t_s.size)
+        notes = ([f"{fewer - i_ref.size} of the {fewer} poses of the sparser trajectory have no partner within "
+                  f"{max_diff_s:g} s"] if i_ref.size < fewer else [])
+        return reference.t_s[i_ref], reference.p_m[i_ref], robot.p_m[i_robot], notes
+    raise ValueError(f"association {association!r} is unknown: use one of {', '.join(ASSOCIATIONS)}")
+
+
+def evaluate(reference: Trajectory, robot: Trajectory, max_lag_s: float = 1.0, *, association: str = "interpolate",
+             max_diff_s: float = DEFAULT_MAX_DIFF_S) -> Evaluation:
+    """Score ``robot`` against ``reference`` (both in the robot base frame, metres, the same clock).
+
+    ``association``: "interpolate" or "nearest" (evo's, within ``max_diff_s`` s); see the module docstring. The lag
+    is estimated on the interpolated trajectories either way.
+    """
+    lo, hi = overlap(reference, robot)
+    t, a, f, warnings = _associated(reference, robot, association, max_diff_s)
     err_mm = np.abs(a - f) * 1000.0
-    warnings: list[str] = []
-    if inside.sum() < reference.t_s.size:
-        warnings.append(f"{reference.t_s.size - int(inside.sum())} reference samples lie outside the run and were ignored")
     axes = []
     for i, name in enumerate(AXES):
         e = err_mm[:, i]
@@ -202,5 +250,8 @@ def evaluate(reference: Trajectory, robot: Trajectory, max_lag_s: float = 1.0) -
         axes.append(AxisScore(name, m, acc, float(np.sqrt(np.mean(e * e))), float(np.max(e)),
                               float(np.percentile(e, 95)), float(np.mean(e)), note))
     rmse_3d = float(np.sqrt(np.mean(np.sum(err_mm * err_mm, axis=1))))
+    dist_mm = np.linalg.norm(err_mm, axis=1)
+    stats = {"mean": float(np.mean(dist_mm)), "median": float(np.median(dist_mm)), "std": float(np.std(dist_mm)),
+             "min": float(np.min(dist_mm)), "max": float(np.max(dist_mm)), "p95": float(np.percentile(dist_mm, 95))}
     lag, lag_note = estimate_lag_s(reference, robot, max_lag_s)
-    return Evaluation(axes, rmse_3d, int(t.size), (lo, hi), lag, lag_note, warnings)
+    return Evaluation(axes, rmse_3d, int(t.size), (lo, hi), lag, lag_note, warnings, stats, association)

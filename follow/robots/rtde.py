@@ -104,6 +104,11 @@ def _probe(host: str, port: int, timeout_s: float) -> None:
                           "the RTDE interface must be enabled") from exc
 
 
+def _link_lost_error(host: str) -> DeviceError:
+    return DeviceError(f"lost the RTDE connection to the robot at {host}",
+                       "check the cable and the controller; the controller's watchdog stops the program")
+
+
 def _map_error(host: str, exc: BaseException, during: str) -> DeviceError | SafetyError:
     """One clear FollowError for a ur_rtde exception raised while ``during``."""
     text = " ".join(str(exc).split())
@@ -171,6 +176,11 @@ class RtdeRobot:
             self._arm_watchdog()  # a command round trip (a few ms): the pacing grid restarts after it
             self._deadline_s = None
         self._stopped = False
+        # a command into a client whose link just dropped races ur_rtde's own reconnect (it can crash the process):
+        # look at the link first — this narrows that window to the microseconds before servoJ
+        if self._link_lost or not (self._ctrl.isConnected() and self._recv.isConnected()):
+            self._link_lost = True
+            raise _link_lost_error(self.host)
         try:
             ok = self._ctrl.servoJ(q.tolist(), 0.0, 0.0, self._period_s, self._lookahead_s, self._gain)
         except RuntimeError as exc:
@@ -341,8 +351,7 @@ class RtdeRobot:
         host = self.host
         if not s.extra.get("connected", 1.0):
             self._link_lost = True
-            raise DeviceError(f"lost the RTDE connection to the robot at {host}",
-                              "check the cable and the controller; the controller's watchdog stops the program")
+            raise _link_lost_error(host)
         bits = int(s.extra.get("safety_status_bits", 1))
         if s.safety_mode in ESTOP_MODES or bits & (BIT_ESTOP | BIT_ROBOT_ESTOP | BIT_SYSTEM_ESTOP):
             raise SafetyError(f"emergency stop on the robot at {host}",

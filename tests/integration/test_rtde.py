@@ -7,7 +7,12 @@ because UR's ports are fixed. Assertions are on what the fake controller receive
 from __future__ import annotations
 
 import functools
+import json
+import signal
+import subprocess
+import sys
 import time
+import warnings
 from collections.abc import Iterator
 
 import numpy as np
@@ -18,6 +23,7 @@ from follow.errors import ConfigError, DeviceError, FollowError, SafetyError
 from follow.profile import RobotConfig
 from follow.robots import open_robot
 from follow.robots.rtde import RtdeRobot, open_rtde, parse_host, pose_to_matrix
+from tests.conftest import REPO
 from tests.fake_ur.harness import FakeUR, free_loopback, offset_planner, pass_envelope, wait_for
 from tests.fake_ur.plant import fk_ur5
 
@@ -157,7 +163,6 @@ FAULTS = [
     ("protective_stop", SafetyError, "protective stop on the robot"),
     ("estop", SafetyError, "emergency stop on the robot"),
     ("stop_program", DeviceError, "control program on the robot at .* is stopped"),
-    ("drop", DeviceError, "lost the RTDE connection"),
     ("stall", DeviceError, "no RTDE data from the robot"),
 ]
 
@@ -178,15 +183,6 @@ def test_fault_while_servoing_is_detected_and_stops(fake: FakeUR, kind: str, err
     finally:
         robot.stop()
         robot.close()
-    if kind == "drop":  # nothing is sent over a lost link (calls during ur_rtde's reconnect can crash it)
-        assert robot.stop_sent_s is None
-        deadline = time.monotonic() + 2.0  # the controller brings the arm to rest: its watchdog stops the program,
-        st = fake.state()  # or the script ur_rtde re-uploaded settles on the last setpoint it re-sent
-        while st["mode"] not in ("halt", "stop") and max(abs(v) for v in st["qd_rad_s"]) >= 1e-3:
-            assert time.monotonic() < deadline, st
-            time.sleep(0.05)
-            st = fake.state()
-        return
     assert robot.stop_sent_s is not None and robot.stop_sent_s - t_seen < 0.002  # stop sent within one period
     assert robot.state().safety_mode >= 1
     limit_s = 0.05 + 0.05 if kind == "stall" else 0.25
@@ -196,6 +192,43 @@ def test_fault_while_servoing_is_detected_and_stops(fake: FakeUR, kind: str, err
         assert st["mode"] in ("halt", "stop")  # the controller brought the arm to rest
     if kind == "stall":
         assert "servoStop" in fake.commands()  # the program still ran: the stop reached it
+
+
+def _arm_comes_to_rest(fake: FakeUR) -> None:
+    """The controller brings the arm to rest: its watchdog stops the program, or the script ur_rtde re-uploaded
+    settles on the last setpoint it re-sent."""
+    deadline = time.monotonic() + 2.0
+    st = fake.state()
+    while st["mode"] not in ("halt", "stop") and max(abs(v) for v in st["qd_rad_s"]) >= 1e-3:
+        assert time.monotonic() < deadline, st
+        time.sleep(0.05)
+        st = fake.state()
+
+
+def test_a_dropped_link_is_detected_nothing_more_is_sent_and_the_arm_stops(fake: FakeUR) -> None:
+    """The link drops while servoing: the client reports it in one line and sends nothing over it (no stop), and
+    the controller's watchdog brings the arm to rest. Run in a child process: ur_rtde 1.6.5 can crash (SIGSEGV)
+    when a command races its own reconnect (2 of about 25 runs under load before the link check in
+    ``command``); a crash is accepted only after the drop, and the arm must come to rest either way — in
+    ``follow follow`` the client lives in the loop process, so the session survives (test_live's drop case)."""
+    child = subprocess.Popen([sys.executable, "-m", "tests.integration.rtde_drop_child", fake.host],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    try:
+        assert child.stdout is not None
+        assert child.stdout.readline().strip() == "READY"
+        fake.fault("drop")
+        out, err = child.communicate(timeout=30)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    if child.returncode == -signal.SIGSEGV:  # ur_rtde's crash, after the drop: say so in the test report
+        warnings.warn(f"ur_rtde crashed (SIGSEGV) after the link dropped: {err.strip()[-300:]}", stacklevel=1)
+    else:
+        assert child.returncode == 0, err
+        result = json.loads(out.strip().splitlines()[-1])
+        assert result["error"].startswith(f"lost the RTDE connection to the robot at {fake.host} — check the cable")
+        assert not result["stop_sent"] and result["finite_state"]
+    _arm_comes_to_rest(fake)
 
 
 def test_delayed_packages_beyond_the_data_timeout(fake: FakeUR) -> None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from follow.errors import RecordingError
-from follow.evaluate import Trajectory, estimate_lag_s, evaluate, mape_pct
+from follow.evaluate import Trajectory, estimate_lag_s, evaluate, mape_pct, nearest_pairs
 
 TCP0 = np.array([-0.367, -0.338, 0.432])
 
@@ -100,3 +100,30 @@ def test_joint_smoothness_of_a_known_motion() -> None:
     assert s.peak_accel_rad_s2 == pytest.approx(3.0, rel=1e-6)
     assert s.p99_jerk_rad_s3 == pytest.approx(0.0, abs=1e-3)
     assert s.peak_speed_rad_s == pytest.approx(3.0 * 2.0, rel=2e-3)
+
+
+def _line(t_s: list[float], x0_m: float = 0.1) -> Trajectory:
+    t = np.asarray(t_s, dtype=float)
+    return Trajectory(t, np.stack([x0_m + t, np.full_like(t, 0.2), np.full_like(t, 0.3)], axis=-1))
+
+
+def test_nearest_pairs_walk_the_sparser_trajectory_and_take_the_earlier_on_a_tie() -> None:
+    ref = _line([0.0, 0.1, 0.2, 0.3, 0.4, 0.5])  # denser
+    run = _line([0.05, 0.21, 0.33, 0.9])  # 0.05 is half-way between 0.0 and 0.1; 0.9 has no partner
+    i_ref, i_run = nearest_pairs(ref, run, max_diff_s=0.05)
+    assert i_run.tolist() == [0, 1, 2] and i_ref.tolist() == [0, 2, 3]
+    i_ref, i_run = nearest_pairs(run, ref, max_diff_s=0.05)  # the roles swapped: the same pairs
+    assert i_ref.tolist() == [0, 1, 2] and i_run.tolist() == [0, 2, 3]
+    assert nearest_pairs(ref, run, max_diff_s=0.0101)[0].tolist() == [2]  # only 0.21 ↔ 0.2 is that close
+
+
+def test_nearest_association_scores_the_pairs_only() -> None:
+    ref = _line([0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    run = Trajectory(np.array([0.1, 0.3, 0.5]), np.array([[0.2 + 0.003, 0.2, 0.3], [0.4, 0.2, 0.3 + 0.004],
+                                                           [0.6, 0.2, 0.3]]))
+    ev = evaluate(ref, run, association="nearest")
+    assert ev.samples == 3 and ev.association == "nearest"
+    assert ev.error_3d_mm["max"] == pytest.approx(4.0) and ev.error_3d_mm["min"] == pytest.approx(0.0, abs=1e-9)
+    assert ev.error_3d_mm["median"] == pytest.approx(3.0) and ev.rmse_3d_mm == pytest.approx(np.sqrt(25 / 3))
+    with pytest.raises(RecordingError, match="pose pairs lie within"):
+        evaluate(ref, Trajectory(np.array([0.05, 0.25]), run.p_m[:2]), association="nearest", max_diff_s=0.01)

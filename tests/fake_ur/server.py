@@ -35,6 +35,10 @@ CONTROL_PORT = 30100
 # SCHED_FIFO of the plant and RTDE threads. Below the host's loop (20): a thread-mode loop that busy-waits inside
 # ur_rtde needs a CPU left for ur_rtde's own (normal) threads; a fake above it took both CPUs and stalled the client.
 CONTROLLER_PRIORITY = 10
+# a tick this late means the fake itself was not running (a busy machine): the client's packages may sit unread in
+# its sockets, so the watchdog waits this long before judging the client's silence (a real controller never stalls)
+FAKE_STALL_S = 0.01
+FAKE_STALL_GRACE_S = 0.1
 GIL_SWITCH_INTERVAL_S = 0.0002  # the plant thread waits at most this long for the GIL held by a non-real-time thread
 
 # Command ids of the ur_rtde control script (read from the script the client uploads).
@@ -137,6 +141,7 @@ class FakeController:
         self.watchdog_hz: float | None = None
         self._cpu_latency_fd: int | None = None  # the PM QoS request stays while this fd is open
         self.watchdog_last_s = 0.0
+        self.watchdog_grace_until_s = 0.0  # after a stall of the fake itself (see FAKE_STALL_S)
         self.watchdog_register = "input_int_register_0"
         self.stream_pause_until_s = 0.0
         self.stalled = False
@@ -345,12 +350,17 @@ class FakeController:
         return self.in_other.get(name, 0)
 
     # ------------------------------------------------------------------ the 500 Hz tick
-    def _tick(self, dt_s: float) -> list[tuple[Session, bytes]]:
+    def _tick(self, dt_s: float, late_s: float = 0.0) -> list[tuple[Session, bytes]]:
+        """One plant period; ``late_s``: how late this tick started (s), i.e. how long the fake itself stalled."""
         with self.lock:
             self.t_s += dt_s
             self._run_schedule()
-            silent_s = time.perf_counter() - self.watchdog_last_s  # wall time: plant catch-up bursts must not count
-            if self.watchdog_hz and self.program_running and silent_s > 1.0 / self.watchdog_hz:
+            now = time.perf_counter()
+            if late_s > FAKE_STALL_S:
+                self.watchdog_grace_until_s = now + FAKE_STALL_GRACE_S
+            silent_s = now - self.watchdog_last_s  # wall time: plant catch-up bursts must not count
+            if (self.watchdog_hz and self.program_running and silent_s > 1.0 / self.watchdog_hz
+                    and now >= self.watchdog_grace_until_s):
                 self.event("watchdog_expired", silent_s=round(silent_s, 4))
                 self._stop_program("watchdog: no input package in time")
             self._process_commands()
@@ -386,7 +396,7 @@ class FakeController:
         next_s = time.perf_counter()
         while not self._stop.is_set():
             next_s += dt_s
-            for s, data in self._tick(dt_s):
+            for s, data in self._tick(dt_s, time.perf_counter() - (next_s - dt_s)):
                 if not s.send(data):
                     self._drop_session(s)
             delay = next_s - time.perf_counter()

@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +30,9 @@ from tests.fake_ur.harness import FakeUR, free_loopback, wait_for
 from tests.fake_ur.plant import fk_ur5
 
 # a loaded 2-core CI machine can delay the fake's 500 Hz stream: the other RTDE tests allow 0.3 s as well
-RTDE_SET = ["--set", "robot.rtde_data_timeout_s=0.3"]
+# a loaded CI machine can delay the fake's stream, or this process between arming the watchdog and its first servoJ
+# (at normal priority still): more slack than the 0.05 s / 20 Hz defaults; test_rtde tests those limits themselves
+RTDE_SET = ["--set", "robot.rtde_data_timeout_s=0.3", "--set", "robot.rtde_watchdog_hz=5"]
 # the stop follows the fault or the request at once, not after some timeout (bench/live.py measures how fast: within
 # one control period; a test on a shared machine only checks it is immediate)
 PROMPT_MS = 250.0
@@ -174,9 +177,17 @@ def test_fault_stops_cleanly_with_one_line(tmp_path: Path, kind: str, message: s
         events = [e["event"] for e in fake_events]
     assert result.returncode == 1, result.stderr
     line = _one_line(result.stderr)
+    assert "fault" in events
+    if kind == "drop" and "the control loop process died (SIGSEGV)" in line:
+        # ur_rtde 1.6.5 can crash when a call races its own reconnect (see test_rtde's dropped-link test): the
+        # session still ends in one line and exit 1, the arm at rest, the run readable up to the crash
+        warnings.warn(f"ur_rtde crashed in the loop process after the link dropped: {line}", stacklevel=1)
+        assert line.startswith("error: ") and " — " in line
+        assert state["mode"] in ("halt", "stop") or max(abs(v) for v in state["qd_rad_s"]) < 1e-3, state
+        assert not index_mcap(run).truncated and index_mcap(run).counts[RUN_TCP_TOPIC] > 200
+        return
     assert line.startswith("error: ") and re.search(message, line), line
     assert fake.host in line and " — " in line  # what happened — what to do
-    assert "fault" in events
     if kind == "stall":
         assert "servoStop" in commands  # the program still ran: the stop reached it
     elif kind == "drop":  # nothing is sent over a lost link; the controller holds the arm at rest (its watchdog
@@ -253,8 +264,10 @@ def test_record_with_a_reference_robot_and_evaluate_against_it(tmp_path: Path) -
 def test_move_to_start_moves_the_arm_before_servoing(tmp_path: Path) -> None:
     q_start_deg = (20.0, -95.0, 95.0, -90.0, -90.0, 5.0)
     with FakeUR(free_loopback()) as fake:
-        summary = _json(run_follow("follow", "--robot", f"rtde://{fake.host}", "--duration", "0.5", "--move-to-start",
-                                   "--json", *RTDE_SET, "--set", f"robot.q_start_deg=[{','.join(map(str, q_start_deg))}]"))
+        result = run_follow("follow", "--robot", f"rtde://{fake.host}", "--duration", "0.5", "--move-to-start",
+                            "--json", *RTDE_SET, "--set", f"robot.q_start_deg=[{','.join(map(str, q_start_deg))}]")
+        assert result.returncode == 0, (result.stderr[-2000:], fake.events()[-30:])  # what the controller saw
+        summary = _json(result)
         events = [e for e in fake.events() if e["event"] == "command" and e["name"] != "none"]
     names = [e["name"] for e in events]
     assert summary["stopped_by"] == "duration 0.5 s reached"

@@ -248,7 +248,7 @@ def test_record_with_a_reference_robot_and_evaluate_against_it(tmp_path: Path) -
     assert index.topics[REFERENCE_POSE_TOPIC] == "geometry_msgs/msg/PoseStamped"
     ref = load_trajectory(rec)  # a recording given as the reference: its reference topic
     assert ref.t_s.size == index.counts[REFERENCE_POSE_TOPIC]
-    assert 2.0 < ref.t_s[-1] - ref.t_s[0] < 2.7 and 0.0 <= ref.t_s[0] < 0.02  # the recording clock
+    assert 2.0 < ref.t_s[-1] - ref.t_s[0] < 2.7 and 0.0 <= ref.t_s[0] < 0.1  # the recording clock (not Unix time)
     assert np.allclose(ref.p_m[0], fk_ur5(q0)[:3, 3], atol=1e-6)
     assert np.linalg.norm(ref.p_m[-1] - fk_ur5(q1)[:3, 3]) < 1e-3  # the move is in the reference
     assert np.linalg.norm(ref.p_m[-1] - ref.p_m[0]) > 0.1

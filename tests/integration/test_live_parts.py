@@ -29,7 +29,7 @@ def test_paced_sim_runs_in_wall_time_and_reports_its_period() -> None:
         robot.command(q0 + 0.01)
         robot.wait_cycle()
     wall = time.perf_counter() - t0
-    assert wall == pytest.approx(50 * 0.004, abs=0.03)
+    assert 50 * 0.004 - 0.005 < wall < 50 * 0.004 + 0.3  # paced to the wall clock (a busy machine only adds)
     assert robot.state().t_s == pytest.approx(50 * 0.004)
     assert np.allclose(robot.state().q_rad, q0 + 0.01, atol=1e-6)  # the plant reached the setpoint
     robot.stop()

@@ -1,8 +1,9 @@
 """Child process of the dropped-link test: servo against the fake, print READY, keep servoing until the drop is seen.
 
-Run as ``python -m tests.integration.rtde_drop_child HOST``. Prints one JSON line at the end: the error's one-line
-message and whether any stop went out. It runs apart from pytest because ur_rtde 1.6.5 can crash the process
-(SIGSEGV) when a command races its own reconnect after the link dropped; follow's loop process isolates that.
+Run as ``python -m tests.integration.rtde_drop_child HOST``. Prints ``RESULT {json}`` at the end: the error's
+one-line message and whether any stop went out (ur_rtde prints its own lines, e.g. "Reconnecting...", around it).
+It runs apart from pytest because ur_rtde 1.6.5 can crash the process (SIGSEGV) when a command races its own
+reconnect after the link dropped; follow's loop process isolates that.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ def main(host: str) -> None:
     finally:
         robot.stop()
         robot.close()
-    print(json.dumps({"error": error, "stop_sent": robot.stop_sent_s is not None,
+    print("RESULT", json.dumps({"error": error, "stop_sent": robot.stop_sent_s is not None,
                       "finite_state": bool(np.all(np.isfinite(robot.state().q_rad)))}), flush=True)
 
 

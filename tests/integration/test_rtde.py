@@ -225,7 +225,7 @@ def test_a_dropped_link_is_detected_nothing_more_is_sent_and_the_arm_stops(fake:
         warnings.warn(f"ur_rtde crashed (SIGSEGV) after the link dropped: {err.strip()[-300:]}", stacklevel=1)
     else:
         assert child.returncode == 0, err
-        result = json.loads(out.strip().splitlines()[-1])
+        result = json.loads(next(line for line in out.splitlines() if line.startswith("RESULT "))[len("RESULT "):])
         assert result["error"].startswith(f"lost the RTDE connection to the robot at {fake.host} — check the cable")
         assert not result["stop_sent"] and result["finite_state"]
     _arm_comes_to_rest(fake)

@@ -7,9 +7,10 @@ Association is by time stamp, one of two ways (``association``):
 - ``nearest``: evo's ``nearest_time`` synchronisation — every pose of the trajectory with fewer poses is paired with
   the pose of the other nearest in time (the earlier one on a tie) when they are at most ``max_diff_s`` apart, so
   the 3-D error statistics equal ``evo_ape`` without alignment (tested on the TUM and ROS files evo ships).
- MAPE = 100 % / N · Σ |A_n − F_n| / |A_n| with A the reference and F the robot; accuracy =
-100 % − MAPE. MAPE divides by the reference, so an axis whose reference comes near 0 makes it meaningless: such an
-axis is reported with ``mape_pct = None`` and a reason instead of a huge or infinite number.
+
+MAPE = 100 % / N · Σ |A_n − F_n| / |A_n| with A the reference and F the robot; accuracy = 100 % − MAPE. MAPE
+divides by the reference, so an axis whose reference comes near 0 makes it meaningless: such an axis is reported
+with ``mape_pct = None`` and a reason instead of a huge or infinite number.
 """
 
 from __future__ import annotations

@@ -26,8 +26,6 @@ MOVE_TO_START_SPEED_RAD_S = 0.3  # --move-to-start: a slow joint move (the penda
 MOVE_TO_START_ACCEL_RAD_S2 = 0.5
 
 
-
-
 class PacedSimRobot:
     """The simulated UR (:class:`follow.robots.sim.SimRobot`) paced in wall time: ``wait_cycle`` sleeps to the next
     period boundary (absolute deadlines; an overrun after the first ``SKIP_START_CYCLES`` cycles counts the periods

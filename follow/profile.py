@@ -71,7 +71,7 @@ class CameraConfig:
     realtime: bool = False
     registered_color: bool = False  # kinect2: also record colour registered to the depth image
     # how `follow record` stores that colour: "raw" bgra8 sensor_msgs/Image (868 KB a frame), or "jpeg"
-    # CompressedImage "bgr8; jpeg compressed bgr8" on <colour topic>/compressed (≈ 35 KB, ≈ 1 ms; lossy)
+    # CompressedImage "bgr8; jpeg compressed bgr8" on <colour topic>/compressed (≈ 48 KB, ≈ 2 ms CPU; lossy)
     color_format: Literal["raw", "jpeg"] = "raw"
     color_jpeg_quality: int = _f(90, 1, 100)
     # how `follow record` stores depth: "raw" sensor_msgs/Image, or "rvl" lossless compressedDepth (≈40 % smaller files)

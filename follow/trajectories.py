@@ -114,9 +114,9 @@ def load_joint_commands(run: str | Path, topic: str = "/follow/joint_command") -
 def load_trajectory(path: str | Path, topic: str | None = None) -> Trajectory:
     """Load a trajectory from CSV, TUM text, an MCAP or a ROS 1 / ROS 2 bag (a PoseStamped topic: ``topic``, else
     the reference or the run's TCP, else the only PoseStamped topic). Stamps in seconds, positions in metres."""
-    p = Path(path)
-    from follow.cameras.bag import bag_kind
+    from follow.importers.detect import bag_kind
 
+    p = Path(path)
     if p.exists() and bag_kind(p) is not None:
         return _read_bag(p, topic)
     if not p.is_file():

@@ -14,20 +14,9 @@ from pathlib import Path
 from follow.errors import ConfigError, RecordingError
 from follow.frames import CameraInfo, DepthFrame
 from follow.importers import normalised_frame, open_source
-from follow.importers.base import DepthSource, ImportOptions
-from follow.importers.detect import detect_kind
+from follow.importers.base import DepthSource, ImportOptions, MissingIntrinsicsError
+from follow.importers.detect import bag_kind
 from follow.profile import CameraConfig
-
-BAG_KINDS = ("rosbag1", "rosbag2")
-
-
-def bag_kind(path: str | Path) -> str | None:
-    """"rosbag1" or "rosbag2" when ``path`` is such a bag (a ROS 2 bag's folder or its ``.db3``), else None."""
-    try:
-        kind = detect_kind(Path(path))
-    except RecordingError:
-        return None
-    return kind if kind in BAG_KINDS else None
 
 
 class BagCamera:
@@ -40,10 +29,8 @@ class BagCamera:
             raise RecordingError(f"{src} is not a ROS 1 or ROS 2 bag", "give a .bag, a ROS 2 bag folder or an MCAP")
         try:
             self._source: DepthSource = open_source(src, ImportOptions(depth_topic=depth_topic), kind)
-        except RecordingError as exc:
-            if "--fx" not in exc.fix:
-                raise
-            raise RecordingError(exc.what, f"convert it with `follow import {src} -o REC.mcap` and the intrinsics "
+        except MissingIntrinsicsError as exc:  # replay has no intrinsics options: import takes them
+            raise MissingIntrinsicsError(exc.what, f"convert it with `follow import {src} -o REC.mcap` and the intrinsics "
                                            "(--fx --fy --cx --cy or --intrinsics FILE), then replay REC.mcap") from None
         self._frames = self._source.frames()
         first = next(self._frames, None)

@@ -19,7 +19,7 @@ import numpy as np
 from follow import rosmsg
 from follow.errors import ConfigError, RecordingError
 from follow.frames import CameraInfo, DepthFrame
-from follow.importers.base import ImportOptions
+from follow.importers.base import ImportOptions, MissingIntrinsicsError
 from follow.importers.intrinsics import Intrinsics, load_intrinsics
 from follow.importers.pointcloud import CloudError, as_millimetres_if_exact, cloud_to_depth, cloud_xyz
 from follow.recording import COMPRESSED_DEPTH_SUFFIX, base_image_topic, index_mcap, iter_messages
@@ -180,11 +180,11 @@ class BagDepth:
         given = load_intrinsics(options.intrinsics_file) if options.intrinsics_file else Intrinsics()
         self._given = given.overridden_by(options.intrinsics)
         if self.info_topic is None and not self._given.complete and not self.is_cloud:
-            raise RecordingError(f"{src} has depth on {self.depth_topic} but no CameraInfo topic",
+            raise MissingIntrinsicsError(f"{src} has depth on {self.depth_topic} but no CameraInfo topic",
                                  "pass the intrinsics: --fx --fy --cx --cy or --intrinsics FILE")
         self._first_info = self._find_first_info() if self.info_topic and not self._given.complete else None
         if self.info_topic and not self._given.complete and not self.is_cloud and self._first_info is None:
-            raise RecordingError(f"{src}: {self.info_topic} holds no usable CameraInfo (K is zero or missing)",
+            raise MissingIntrinsicsError(f"{src}: {self.info_topic} holds no usable CameraInfo (K is zero or missing)",
                                  "pass the intrinsics: --fx --fy --cx --cy or --intrinsics FILE")
         self.total = source.counts.get(self.depth_topic, 0)
         self.skipped = 0

@@ -7,8 +7,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
+from follow.errors import RecordingError
 from follow.frames import DepthFrame
 from follow.importers.intrinsics import Intrinsics
+
+
+class MissingIntrinsicsError(RecordingError):
+    """A source whose depth comes without usable intrinsics: they must be given (--fx --fy --cx --cy or a file)."""
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ from follow.errors import RecordingError
 from follow.importers.images import IMAGE_SUFFIXES, LIST_SUFFIXES
 
 KINDS = ("mcap", "rosbag1", "rosbag2", "images", "pcd")
+BAG_KINDS = ("rosbag1", "rosbag2")
 
 _MAGIC = (
     (b"\x89MCAP0\r\n", "mcap"),
@@ -60,3 +61,12 @@ def detect_kind(src: Path) -> str:
     raise RecordingError(f"{src} is not a source follow can import",
                          "give a ROS 1 .bag, a ROS 2 bag, an MCAP, a PCD, depth images (PNG/TIFF/PGM/NPY) or a "
                          "TUM depth.txt")
+
+
+def bag_kind(path: str | Path) -> str | None:
+    """"rosbag1" or "rosbag2" when ``path`` is such a bag (a ROS 2 bag's folder or its ``.db3``), else None."""
+    try:
+        kind = detect_kind(Path(path))
+    except RecordingError:
+        return None
+    return kind if kind in BAG_KINDS else None

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from follow.frames import CameraInfo, DepthFrame, Float32Array, FloatArray
-from follow.perception import cloud as cloud_points
 from follow.perception import organized, outliers
 from follow.perception.cloud import crop_depth, depth_points, finite_mask, raw_nearest
+from follow.perception.cloud import warm_up as warm_up_depth_points
 from follow.perception.nearest import NearestResult, confidence_of, robust_nearest
 from follow.perception.outliers import radius_outlier_mask, statistical_outlier_mask
 from follow.perception.voxel import voxel_grid
@@ -86,7 +86,7 @@ class Pipeline:
         if config.sor.enabled or config.ror.enabled:
             outliers.warm_up()
         if config.backend == "exact" or self._needs_cloud():
-            cloud_points.warm_up()
+            warm_up_depth_points()
 
     # ------------------------------------------------------------------ public
     def process(self, frame: DepthFrame) -> Detection:

@@ -316,7 +316,8 @@ class RtdeRobot:
         ur_rtde's receive thread replaces a whole package under one lock, but each getter takes that lock on its own,
         so a package can land between two getters (joints of one sample, TCP of the next). The controller timestamp
         is read before and after: the read is kept when both agree, and repeated otherwise (at most
-        ``SNAPSHOT_TRIES`` times; a read takes tens of µs against a 2 ms package period, so the first read is nearly always kept).
+        ``SNAPSHOT_TRIES`` times; a read takes tens of µs against a 2 ms package period, so the first read is nearly
+        always kept).
         """
         r = self._recv
         try:
@@ -389,8 +390,6 @@ def _retire(iface: Any) -> None:
 def _disconnect_quietly(iface: Any) -> None:
     with contextlib.suppress(RuntimeError):
         iface.disconnect()
-
-
 
 
 def _controller_version(host: str) -> tuple[int, ...]:

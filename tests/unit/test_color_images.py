@@ -27,6 +27,9 @@ def test_quality_trades_size_for_error() -> None:
     bgrx = rng.integers(0, 256, (64, 64, 4), dtype=np.uint8)
     low, high = jpeg_of_bgrx(bgrx, 20), jpeg_of_bgrx(bgrx, 95)
     assert len(low) < len(high)
+    rgb = bgrx[:, :, 2::-1].astype(int)
+    err = [np.abs(np.asarray(Image.open(io.BytesIO(j))).astype(int) - rgb).mean() for j in (low, high)]
+    assert err[0] > err[1]
 
 
 def test_only_bgrx_images_are_encoded() -> None:

@@ -28,6 +28,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import logging
+import math
 import multiprocessing as mp
 import os
 import queue
@@ -43,7 +44,14 @@ import numpy as np
 from follow import errors
 from follow.errors import DeviceError, FollowError
 from follow.frames import FloatArray
-from follow.realtime import LowLatency, lock_memory, set_helper_threads_priority, set_normal_priority, set_realtime_priority
+from follow.realtime import (
+    LowLatency,
+    lock_memory,
+    relax_helper_threads,
+    restore_helper_threads,
+    set_normal_priority,
+    set_realtime_priority,
+)
 from follow.robots.base import Robot, RobotState
 
 log = logging.getLogger(__name__)
@@ -120,6 +128,9 @@ class LoopResult:
         fault_t_s: host monotonic time the loop caught the error (None without an error).
         stopped_t_s: host monotonic time ``robot.stop()`` returned (the arm at rest or the wait given up).
         closed_t_s: host monotonic time the robot was closed.
+        cpu_s: CPU time (s) the loop used from its first cycle to its stop: the whole loop process (the robot
+            client's threads included) in process mode, the loop thread alone in thread mode.
+        wall_s: wall time (s) over which ``cpu_s`` was counted.
     """
 
     reason: str
@@ -130,6 +141,13 @@ class LoopResult:
     fault_t_s: float | None = None
     stopped_t_s: float | None = None
     closed_t_s: float | None = None
+    cpu_s: float = 0.0
+    wall_s: float = 0.0
+
+    @property
+    def cpu_share(self) -> float:
+        """Cores the loop kept busy on average (``cpu_s / wall_s``; 0 before it ran)."""
+        return self.cpu_s / self.wall_s if self.wall_s > 0 else 0.0
 
     def raise_for_error(self) -> None:
         """Raise the error that ended the loop, if any."""
@@ -242,15 +260,13 @@ class LogRing:
 
 # ---------------------------------------------------------------------- the loop body
 def _quat_xyzw(R: FloatArray) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of a 3×3 rotation matrix."""
-    w = np.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
-    x = np.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2.0
-    y = np.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2.0
-    z = np.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2.0
-    x = float(np.copysign(x, R[2, 1] - R[1, 2]))
-    y = float(np.copysign(y, R[0, 2] - R[2, 0]))
-    z = float(np.copysign(z, R[1, 0] - R[0, 1]))
-    return x, y, z, float(w)
+    """Unit quaternion (x, y, z, w) of a 3×3 rotation matrix (scalar arithmetic: it runs every cycle)."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    w = math.sqrt(max(0.0, 1.0 + r00 + r11 + r22)) / 2.0
+    x = math.copysign(math.sqrt(max(0.0, 1.0 + r00 - r11 - r22)) / 2.0, r21 - r12)
+    y = math.copysign(math.sqrt(max(0.0, 1.0 - r00 + r11 - r22)) / 2.0, r02 - r20)
+    z = math.copysign(math.sqrt(max(0.0, 1.0 - r00 - r11 + r22)) / 2.0, r10 - r01)
+    return x, y, z, w
 
 
 def _event_kinds(events: Any) -> tuple[list[str], list[str]]:
@@ -285,14 +301,17 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
 
     After the first cycle the calling thread gets ``realtime_priority`` and the process a :class:`LowLatency`
     section (CPU latency request 0 µs, short GIL switch interval; with ``own_process`` also the robot client's own
-    threads at ``realtime_priority - 1``: no priority inversion on their locks). Both are undone before the stop
-    is sent: a stop that waits inside the client on a stalled link must not starve the client's own threads.
+    threads at nice −10 with a 0.5 ms timer slack: :func:`follow.realtime.relax_helper_threads`). All is undone
+    before the stop is sent: a stop that waits inside the client on a stalled link must not starve the client's
+    own threads.
     """
     robot: Robot | None = None
     raised = False
     low_latency = LowLatency()
     reason, error, fault_t = "stopped", None, None
     cycles, stop_sent = 0, None
+    cpu_clock = time.process_time if own_process else time.thread_time
+    cpu0, wall0 = cpu_clock(), time.monotonic()
     try:
         robot = spec.robot_factory()
         state = robot.state()
@@ -319,6 +338,7 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
                 log.info("control loop process: memory %s (%.0f ms)", "locked" if locked else "not locked",
                          (time.monotonic() - t0) * 1e3)
         out.put(("ready", {"control_period_s": period_s, "q_rad": [float(v) for v in state.q_rad]}))
+        cpu0, wall0 = cpu_clock(), time.monotonic()
         t_start = prev_t = time.monotonic()
         fault_t = None
         last_seq, last_target_t, goal_t = 0.0, None, float("nan")
@@ -363,22 +383,22 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
             state = robot.wait_cycle()
             if cycles == 1 and realtime_priority is not None:
                 scheduling = set_realtime_priority(realtime_priority)
-                if own_process:
-                    set_helper_threads_priority(max(1, realtime_priority - 1))
+                helpers = relax_helper_threads() if own_process else "shared with the engine"
                 low_latency.__enter__()
                 raised = True
-                log.info("control loop thread: scheduling %s; %s", scheduling, low_latency.describe())
+                log.info("control loop thread: scheduling %s; %s; %s", scheduling, low_latency.describe(), helpers)
     except BaseException as exc:  # every failure ends in a stop; the parent re-raises the FollowError
         reason, error, fault_t = "error", _error_payload(exc), time.monotonic()
         if not isinstance(exc, FollowError):
             log.exception("control loop failed")
     finally:
+        cpu_s, wall_s = cpu_clock() - cpu0, time.monotonic() - wall0
         missed, stopped_t = 0, None
         if raised:  # first: a stop call that busy-waits inside the client (a stalled link) must not starve its threads
             low_latency.__exit__(None, None, None)
             set_normal_priority()
             if own_process:
-                set_helper_threads_priority(None)
+                restore_helper_threads()
         if robot is not None:
             stop_sent = time.monotonic()
             with contextlib.suppress(Exception):
@@ -389,7 +409,8 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
                 robot.close()
         out.put(("done", {"reason": reason, "error": error, "cycles": cycles, "missed_cycles": missed,
                           "stop_sent_t_s": stop_sent, "fault_t_s": fault_t if error else None,
-                          "stopped_t_s": stopped_t, "closed_t_s": time.monotonic()}))
+                          "stopped_t_s": stopped_t, "closed_t_s": time.monotonic(), "cpu_s": cpu_s,
+                          "wall_s": wall_s}))
 
 
 def _process_main(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
@@ -538,4 +559,5 @@ class ControlLoop:
                 self._result = LoopResult(reason=payload["reason"], error=_rebuild_error(payload["error"]),
                                           cycles=payload["cycles"], missed_cycles=payload["missed_cycles"],
                                           stop_sent_t_s=payload["stop_sent_t_s"], fault_t_s=payload["fault_t_s"],
-                                          stopped_t_s=payload["stopped_t_s"], closed_t_s=payload["closed_t_s"])
+                                          stopped_t_s=payload["stopped_t_s"], closed_t_s=payload["closed_t_s"],
+                                          cpu_s=payload["cpu_s"], wall_s=payload["wall_s"])

@@ -111,7 +111,10 @@ class LiveSummary(SessionSummary):
     ``safety_events`` counts how often each envelope event kind began (the loop forwards rising edges only);
     ``missed_cycles`` is the robot backend's count of lost periods, ``late_cycles`` the periods longer than 1.5×
     nominal after the first ``SKIP_START_CYCLES``; ``stop_latency_ms`` runs from the fault the loop caught, or
-    from the engine's stop request, to the stop command.
+    from the engine's stop request, to the stop command. ``loop_cpu_share`` is the cores the control loop kept busy
+    on average (its whole process, robot client threads included, in process mode; the loop thread in thread
+    mode); ``engine_cpu_share`` the same for this process (capture, perception, run logging; and the loop thread in
+    thread mode).
     """
 
     robot: str = ""
@@ -124,6 +127,8 @@ class LiveSummary(SessionSummary):
     period_max_ms: float = 0.0
     jitter_p99_ms: float = 0.0
     stop_latency_ms: float | None = None
+    loop_cpu_share: float = 0.0
+    engine_cpu_share: float = 0.0
     interrupted: bool = False
     error: str = ""
 
@@ -135,6 +140,7 @@ class LiveSummary(SessionSummary):
                     "late_cycles": self.late_cycles, "period_ms": {"median": self.period_median_ms,
                                                                    "p99": self.period_p99_ms, "max": self.period_max_ms},
                     "jitter_p99_ms": self.jitter_p99_ms, "stop_latency_ms": self.stop_latency_ms,
+                    "loop_cpu_share": self.loop_cpu_share, "engine_cpu_share": self.engine_cpu_share,
                     "interrupted": self.interrupted, "error": self.error})
         return out
 
@@ -223,6 +229,7 @@ class _Session:
         self.last_row_t_s = 0.0
         self.last_target_host_s = 0.0
         self.pacer: Any = None
+        self.cpu_start: tuple[float, float] | None = None  # (process CPU s, host monotonic s) when the loop started
         self.camera_dropped = 0
         self.pre_row: FloatArray | None = None
         self.first_capture_s = 0.0
@@ -380,6 +387,7 @@ class _Session:
                                            name="follow-capture", daemon=True)
                 capture.start()
                 t0 = time.monotonic()
+                self.cpu_start = (time.process_time(), t0)
                 self.last_target_host_s = 0.0
                 target_clock_s = t0
                 deadline = t0 + self.duration_s if self.duration_s is not None else None
@@ -482,12 +490,16 @@ class _Session:
                 error: BaseException | None) -> None:
         s = self.summary
         s.wall_s = time.perf_counter() - wall0
+        if self.cpu_start is not None:
+            cpu0, host0 = self.cpu_start
+            s.engine_cpu_share = (time.process_time() - cpu0) / max(1e-9, time.monotonic() - host0)
         s.dropped_frames = (slot.overwritten + (self.pacer.dropped if self.pacer is not None else 0)
                             + self.camera_dropped)
         s.stage_stats = stage_statistics(self.samples)
         s.safety_events = dict(self.safety_counts)
         if result is not None:
             s.cycles, s.missed_cycles = result.cycles, result.missed_cycles
+            s.loop_cpu_share = result.cpu_share
             if result.error is not None:
                 s.error = result.error.one_line()
                 s.stopped_by = f"robot: {result.error.one_line()}"

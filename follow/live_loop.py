@@ -15,8 +15,8 @@ import numpy as np
 
 from follow.control_loop import LoopSpec
 from follow.frames import FloatArray
+from follow.pacing import PeriodicPacer
 from follow.profile import Profile, RobotConfig
-from follow.realtime import sleep_until
 from follow.robots.base import SKIP_START_CYCLES, Robot, RobotState
 
 log = logging.getLogger(__name__)
@@ -37,9 +37,7 @@ class PacedSimRobot:
 
         self.sim = SimRobot(config)
         self._period_s = float(config.control_period_s)
-        self._deadline_s: float | None = None
-        self.missed_cycles = 0
-        self.cycles = 0
+        self._pacer = PeriodicPacer(self._period_s, skip_first=SKIP_START_CYCLES)  # it raises priority after cycle 1
         self._state = self._mark(self.sim.state())
 
     def _mark(self, state: RobotState) -> RobotState:
@@ -61,24 +59,24 @@ class PacedSimRobot:
 
     def wait_cycle(self) -> RobotState:
         """Sleep to the next period boundary, then advance the plant one period."""
-        now = time.perf_counter()
-        if self._deadline_s is None:
-            self._deadline_s = now
-        self._deadline_s += self._period_s
-        if now > self._deadline_s:
-            lost = int((now - self._deadline_s) / self._period_s) + 1
-            if self.cycles >= SKIP_START_CYCLES:  # the loop raises its priority after its first cycle
-                self.missed_cycles += lost
-            self._deadline_s += lost * self._period_s
-        sleep_until(self._deadline_s)
-        self.cycles += 1
+        self._pacer.wait()
         self._state = self._mark(self.sim.wait_cycle())
         return self._state
+
+    @property
+    def cycles(self) -> int:
+        """Control periods waited so far."""
+        return self._pacer.waits
+
+    @property
+    def missed_cycles(self) -> int:
+        """Periods lost to overruns after the first ``SKIP_START_CYCLES``."""
+        return self._pacer.missed
 
     def move_to(self, q_rad: FloatArray, speed_rad_s: float = 0.3, accel_rad_s2: float = 0.5) -> RobotState:
         """Simulated blocking moveJ: the arm is at ``q_rad`` at rest (at once; speed and acceleration unused)."""
         self.sim.reset(np.asarray(q_rad, dtype=np.float64), self.sim.state().t_s)
-        self._deadline_s = None
+        self._pacer.restart()
         self._state = self._mark(self.sim.state())
         return self._state
 

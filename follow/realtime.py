@@ -4,14 +4,16 @@ Everything here asks the OS for something and accepts a refusal: each function r
 log) and never raises, so the control loop runs — less punctually — without root or on another OS.
 
 * :func:`set_realtime_priority` / :func:`set_normal_priority`: SCHED_FIFO for the calling thread (fallback nice −10).
-* :func:`set_helper_threads_priority`: SCHED_FIFO for the process' other threads (the robot client's I/O threads),
-  so a call that waits on their lock cannot stall behind a preempted normal thread (priority inversion).
+* :func:`relax_helper_threads` / :func:`restore_helper_threads`: the process' other threads (the robot client's I/O
+  threads) at a negative nice and a 0.5 ms timer slack, so that their 10 kHz socket polling costs a third of the
+  CPU it costs at SCHED_FIFO while they stay ahead of the engine's normal threads.
 * :class:`LowLatency`: for the life of a real-time section, holds the PM QoS CPU latency request at 0 µs
   (``/dev/cpu_dma_latency``, what ``cyclictest`` does: idle CPUs poll instead of entering deep C-states or halting
   the virtual CPU, which cuts wake-up latency) and shortens the GIL switch interval (a thread that needs the GIL
   waits at most this long for another to yield).
 * :func:`lock_memory`: ``mlockall`` of what is mapped now, before the real-time part starts.
-* :func:`sleep_until`: a coarse sleep, then a short spin, to an absolute deadline.
+
+Pacing (the absolute-deadline sleep and the period grid) lives in :mod:`follow.pacing`.
 """
 
 from __future__ import annotations
@@ -23,14 +25,13 @@ import os
 import struct
 import sys
 import threading
-import time
 
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 MCL_CURRENT = 1
 DEFAULT_SWITCH_INTERVAL_S = 0.0005  # GIL hand-over bound inside the loop's process (Python's default is 0.005 s)
-# sleep_until wakes this early and spins the rest: above the wake-up latency cyclictest measures here with the 0 µs
-# CPU latency request (≈ 25 µs typical), and a tenth of a 2 ms period of CPU instead of the fifth a 0.2 ms margin cost
-SPIN_MARGIN_S = 1e-4
+HELPER_NICE = -10  # the robot client's threads: ahead of the engine's normal threads (see relax_helper_threads)
+HELPER_TIMER_SLACK_NS = 500_000  # their sleeps may end up to 0.5 ms late: far fewer wake-ups (relax_helper_threads)
+DEFAULT_TIMER_SLACK_NS = 50_000  # Linux's default timer slack for a normal thread
 
 
 def set_realtime_priority(priority: int | None) -> str:
@@ -67,14 +68,48 @@ def _other_threads() -> list[int]:
     return [t for t in tids if t != threading.get_native_id()]
 
 
-def set_helper_threads_priority(priority: int | None) -> None:
-    """SCHED_FIFO ``priority`` for the process' other threads (None: back to normal); never raises."""
-    for tid in _other_threads():
+def _write_timer_slack(tid: int, slack_ns: int) -> bool:
+    """Set thread ``tid``'s timer slack (ns) through ``/proc/<tid>/timerslack_ns`` (Linux ≥ 4.6; needs
+    CAP_SYS_NICE for another thread); False when refused."""
+    try:
+        with open(f"/proc/{tid}/timerslack_ns", "w") as f:
+            f.write(str(int(slack_ns)))
+        return True
+    except OSError:
+        return False
+
+
+def relax_helper_threads(nice: int = HELPER_NICE, timer_slack_ns: int = HELPER_TIMER_SLACK_NS) -> str:
+    """For the process' other threads (the robot client's I/O threads): normal scheduling at ``nice`` and a timer
+    slack of ``timer_slack_ns``; returns what was obtained, for the log; never raises.
+
+    ur_rtde's two receive threads poll their sockets every 100 µs (``sleep_for(100 µs)`` when no package is there):
+    at SCHED_FIFO the kernel honours that to the microsecond (real-time threads get no timer slack), ≈ 10,000
+    wake-ups a second each — 0.17 of a core on this kind of VM, as much as the loop itself. At normal scheduling
+    with a 0.5 ms slack the kernel batches those wake-ups (one every ≈ 0.6 ms): a package waits at most that long
+    in the socket, well inside a 2 ms period, for about a third of the CPU (``python -m bench live`` reports it).
+    The negative nice keeps them ahead of the engine's normal threads, so a lock they hold is released soon.
+    """
+    threads = _other_threads()
+    niced = slackened = 0
+    for tid in threads:
         with contextlib.suppress(OSError, AttributeError):
-            if priority is None:
-                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))  # type: ignore[attr-defined]
-            else:
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))  # type: ignore[attr-defined]
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))  # type: ignore[attr-defined]
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+            niced += 1
+        except OSError:
+            pass
+        slackened += _write_timer_slack(tid, timer_slack_ns)
+    return f"{len(threads)} helper threads: nice {nice} ({niced}), timer slack {timer_slack_ns / 1e3:g} us ({slackened})"
+
+
+def restore_helper_threads() -> None:
+    """Undo :func:`relax_helper_threads`: nice 0 and the default 50 µs timer slack (never raises)."""
+    for tid in _other_threads():
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, tid, 0)
+        _write_timer_slack(tid, DEFAULT_TIMER_SLACK_NS)
 
 
 def lock_memory() -> bool:
@@ -134,13 +169,3 @@ class LowLatency:
     def describe(self) -> str:
         """What was obtained, for the log ("none" when the OS refused everything)."""
         return ", ".join(self.obtained) or "none"
-
-
-def sleep_until(deadline_s: float, spin_margin_s: float = SPIN_MARGIN_S) -> None:
-    """Sleep until ``time.perf_counter()`` reaches ``deadline_s`` (s): a coarse sleep to ``spin_margin_s`` before it,
-    then a spin, so the wake-up is on time to the microsecond while the CPU is mostly free."""
-    remaining = deadline_s - time.perf_counter()
-    if remaining > spin_margin_s:
-        time.sleep(remaining - spin_margin_s)
-    while time.perf_counter() < deadline_s:
-        pass

@@ -28,8 +28,8 @@ import numpy as np
 
 from follow.errors import ConfigError, DeviceError, SafetyError
 from follow.frames import FloatArray
+from follow.pacing import PeriodicPacer
 from follow.profile import RobotConfig
-from follow.realtime import sleep_until
 from follow.robots.base import SKIP_START_CYCLES, RobotState
 
 log = logging.getLogger(__name__)
@@ -78,16 +78,20 @@ def frequency_for_version(major: int) -> float:
 
 
 def pose_to_matrix(pose: list[float] | tuple[float, ...]) -> FloatArray:
-    """UR pose ``[x, y, z, rx, ry, rz]`` (m, rotation vector in rad) → 4×4 homogeneous transform."""
-    T = np.eye(4)
-    T[:3, 3] = pose[:3]
-    r = np.asarray(pose[3:6], dtype=float)
-    angle = float(np.linalg.norm(r))
+    """UR pose ``[x, y, z, rx, ry, rz]`` (m, rotation vector in rad) → 4×4 homogeneous transform (Rodrigues, in
+    scalar arithmetic: this runs every control cycle, where a dozen small numpy calls cost 5× as much)."""
+    x, y, z, rx, ry, rz = (float(v) for v in pose[:6])
+    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
     if angle > 1e-12:
-        k = r / angle
-        K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-        T[:3, :3] = np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
-    return T
+        kx, ky, kz = rx / angle, ry / angle, rz / angle
+        s, c = math.sin(angle), math.cos(angle)
+        v = 1.0 - c
+        R = ((c + kx * kx * v, kx * ky * v - kz * s, kx * kz * v + ky * s),
+             (ky * kx * v + kz * s, c + ky * ky * v, ky * kz * v - kx * s),
+             (kz * kx * v - ky * s, kz * ky * v + kx * s, c + kz * kz * v))
+    else:
+        R = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    return np.array([(*R[0], x), (*R[1], y), (*R[2], z), (0.0, 0.0, 0.0, 1.0)])
 
 
 def _probe(host: str, port: int, timeout_s: float) -> None:
@@ -148,11 +152,9 @@ class RtdeRobot:
         self._closed = False
         self._stopped = False
         self._link_lost = False
-        self._deadline_s: float | None = None
+        self._pacer = PeriodicPacer(self._period_s, skip_first=SKIP_START_CYCLES)
         self._last_ts: float | None = None
         self._last_fresh_host_s = time.monotonic()
-        self.missed_cycles = 0
-        self.cycles = 0
         self.stop_sent_s: float | None = None  # host monotonic time of the last stop command
         self._state = self._read()
 
@@ -174,7 +176,7 @@ class RtdeRobot:
                               "this is a bug in the planner or envelope: report it")
         if not self._watchdog_armed:
             self._arm_watchdog()  # a command round trip (a few ms): the pacing grid restarts after it
-            self._deadline_s = None
+            self._pacer.restart()
         self._stopped = False
         # a command into a client whose link just dropped races ur_rtde's own reconnect (it can crash the process):
         # look at the link first — this narrows that window to the microseconds before servoJ
@@ -193,21 +195,21 @@ class RtdeRobot:
 
     def wait_cycle(self) -> RobotState:
         """Sleep to the next period boundary (absolute deadlines), read and check the new state."""
-        now = time.perf_counter()
-        if self._deadline_s is None:
-            self._deadline_s = now
-        self._deadline_s += self._period_s
-        if now > self._deadline_s:  # overran: count the periods lost and restart the grid from now
-            lost = int((now - self._deadline_s) / self._period_s) + 1
-            if self.cycles >= SKIP_START_CYCLES:
-                self.missed_cycles += lost
-            self._deadline_s += lost * self._period_s
-        sleep_until(self._deadline_s)
-        self.cycles += 1
+        self._pacer.wait()
         state = self._read()
         self._check(state)
         self._state = state
         return state
+
+    @property
+    def cycles(self) -> int:
+        """Control periods waited so far."""
+        return self._pacer.waits
+
+    @property
+    def missed_cycles(self) -> int:
+        """Periods lost to overruns after the first ``SKIP_START_CYCLES`` (the pacing grid's count)."""
+        return self._pacer.missed
 
     def stop(self) -> None:
         """servoStop then stopJ (decelerate to rest); never raises (it runs in ``finally`` blocks)."""
@@ -295,7 +297,7 @@ class RtdeRobot:
         if not ok:
             raise DeviceError(f"moveJ to the start joints was refused by {self.host}", "check the pendant")
         self._state = state
-        self._deadline_s = None
+        self._pacer.restart()
         return state
 
     # ------------------------------------------------------------------ internals

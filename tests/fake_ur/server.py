@@ -10,8 +10,10 @@ the client uploads its script, and commands decoded from the input registers as 
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import logging
+import math
 import os
 import re
 import socket
@@ -19,6 +21,7 @@ import struct
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -150,6 +153,9 @@ class FakeController:
         self._listeners: list[socket.socket] = []
         self._sid = 0
         self._schedule = sorted(options.faults, key=lambda f: f[2])
+        self._resolvers: dict[str, Callable[[], Any]] = {}
+        self._input_slots: dict[str, tuple[str, int]] = {}
+        self._tcp_cache: tuple[float, tuple[float, ...]] = (math.nan, ())
 
     # ------------------------------------------------------------------ events
     def event(self, what: str, **data: Any) -> None:
@@ -295,15 +301,21 @@ class FakeController:
     def apply_inputs(self, values: dict[str, Any]) -> None:
         """Store an input package's fields (under the lock)."""
         for name, v in values.items():
-            m = _INPUT_INT.match(name)
-            if m:
-                self.in_int[int(m.group(1))] = int(v)
+            where = self._input_slots.get(name)
+            if where is None:
+                m = _INPUT_INT.match(name)
+                where = ("int", int(m.group(1))) if m else None
+                if where is None:
+                    m = _INPUT_DOUBLE.match(name)
+                    where = ("double", int(m.group(1))) if m else ("other", 0)
+                self._input_slots[name] = where
+            kind, index = where
+            if kind == "int":
+                self.in_int[index] = int(v)
+            elif kind == "double":
+                self.in_double[index] = float(v)
             else:
-                m = _INPUT_DOUBLE.match(name)
-                if m:
-                    self.in_double[int(m.group(1))] = float(v)
-                else:
-                    self.in_other[name] = v
+                self.in_other[name] = v
         if self.watchdog_register in values:
             self.watchdog_last_s = time.perf_counter()
         if self.in_int[0] == 11 and "input_double_register_0" in values:
@@ -315,39 +327,55 @@ class FakeController:
     # ------------------------------------------------------------------ outputs
     def output_value(self, name: str) -> Any:
         """The current value of output field ``name``."""
+        return self._resolver(name)()
+
+    def _resolver(self, name: str) -> Callable[[], Any]:
+        """A function returning output field ``name``'s current value, built once per name (a tick resolves ≈ 40
+        fields for every connected client: looking each up anew cost most of the fake's CPU)."""
+        found = self._resolvers.get(name)
+        if found is not None:
+            return found
         pl = self.plant
-        simple: dict[str, Any] = {
-            "timestamp": self.t_s,
-            "runtime_state": self.runtime_state,
-            "safety_mode": self.safety_mode,
-            "safety_status": self.safety_mode,
-            "safety_status_bits": self.safety_bits,
-            "robot_mode": self.robot_mode,
-            "robot_status_bits": (STATUS_POWER_ON if self.power_on else 0)
-            | (STATUS_PROGRAM_RUNNING if self.program_running else 0),
-            "speed_scaling": 1.0,
-            "target_speed_fraction": 1.0,
+        simple: dict[str, Callable[[], Any]] = {
+            "timestamp": lambda: self.t_s,
+            "runtime_state": lambda: self.runtime_state,
+            "safety_mode": lambda: self.safety_mode,
+            "safety_status": lambda: self.safety_mode,
+            "safety_status_bits": lambda: self.safety_bits,
+            "robot_mode": lambda: self.robot_mode,
+            "robot_status_bits": lambda: ((STATUS_POWER_ON if self.power_on else 0)
+                                          | (STATUS_PROGRAM_RUNNING if self.program_running else 0)),
+            "speed_scaling": lambda: 1.0,
+            "target_speed_fraction": lambda: 1.0,
+            "actual_q": lambda: tuple(pl.q_rad), "target_q": lambda: tuple(pl.q_rad),
+            "actual_qd": lambda: tuple(pl.qd_rad_s), "target_qd": lambda: tuple(pl.qd_rad_s),
+            "actual_TCP_pose": self._tcp_pose_now, "target_TCP_pose": self._tcp_pose_now,
+            "joint_mode": lambda: (253,) * 6,
         }
-        if name in simple:
-            return simple[name]
-        if name in ("actual_q", "target_q"):
-            return tuple(pl.q_rad)
-        if name in ("actual_qd", "target_qd"):
-            return tuple(pl.qd_rad_s)
-        if name in ("actual_TCP_pose", "target_TCP_pose"):
-            return tuple(tcp_pose(pl.q_rad))
-        if name == "joint_mode":
-            return (253,) * 6
-        for rx, arr in ((_OUTPUT_INT, self.out_int), (_OUTPUT_DOUBLE, self.out_double), (_INPUT_INT, self.in_int),
-                        (_INPUT_DOUBLE, self.in_double)):
-            m = rx.match(name)
-            if m:
-                return arr[int(m.group(1))]
-        tp = p.field_type(name) or "DOUBLE"
-        if tp.startswith("VECTOR"):
-            n = 3 if tp == "VECTOR3D" else 6
-            return (0,) * n
-        return self.in_other.get(name, 0)
+        fn = simple.get(name)
+        if fn is None:
+            for rx, arr in ((_OUTPUT_INT, self.out_int), (_OUTPUT_DOUBLE, self.out_double), (_INPUT_INT, self.in_int),
+                            (_INPUT_DOUBLE, self.in_double)):
+                m = rx.match(name)
+                if m:
+                    index = int(m.group(1))
+                    fn = functools.partial(arr.__getitem__, index)
+                    break
+        if fn is None:
+            tp = p.field_type(name) or "DOUBLE"
+            if tp.startswith("VECTOR"):
+                zeros = (0,) * (3 if tp == "VECTOR3D" else 6)
+                fn = functools.partial(lambda z: z, zeros)
+            else:
+                fn = functools.partial(self.in_other.get, name, 0)
+        self._resolvers[name] = fn
+        return fn
+
+    def _tcp_pose_now(self) -> tuple[float, ...]:
+        """The flange pose at the current plant state, computed once per tick."""
+        if self._tcp_cache[0] != self.t_s:
+            self._tcp_cache = (self.t_s, tuple(tcp_pose(self.plant.q_rad)))
+        return self._tcp_cache[1]
 
     # ------------------------------------------------------------------ the 500 Hz tick
     def _tick(self, dt_s: float, late_s: float = 0.0) -> list[tuple[Session, bytes]]:
@@ -368,12 +396,11 @@ class FakeController:
             if self.stalled or self.t_s < self.stream_pause_until_s:
                 return []
             out: list[tuple[Session, bytes]] = []
-            cache: dict[str, Any] = {}
             for s in self.sessions:
                 if not s.started or self.t_s + 1e-9 < s.next_send_s:
                     continue
                 for r in s.outputs:
-                    values = {n: cache[n] if n in cache else cache.setdefault(n, self.output_value(n)) for n in r.names}
+                    values = {n: self._resolver(n)() for n in r.names}
                     out.append((s, p.message(p.DATA_PACKAGE, r.pack(values))))
                     s.next_send_s = self.t_s + 1.0 / r.frequency_hz - 1e-9
             return out

@@ -18,7 +18,7 @@ LAYERS: dict[str, int] = {
     "follow.planning": 2,
     "follow.cameras": 3, "follow.robots": 3, "follow.recording": 3, "follow.rosmsg": 3, "follow.trajectories": 3,
     "follow.runlog": 3, "follow.pcd": 3, "follow.importers": 3, "follow.plots": 3, "follow.reference_robot": 3,
-    "follow.realtime": 3, "follow.color_images": 3,
+    "follow.realtime": 3, "follow.color_images": 3, "follow.pacing": 3,
     "follow.engine": 4, "follow.record": 4, "follow.demo": 4, "follow.live": 4, "follow.live_loop": 4, "follow.live_capture": 4,
     "follow.control_loop": 4,
     "follow.inspect_tools": 4,

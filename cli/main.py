@@ -162,8 +162,8 @@ def evaluate_cmd(
     as_json: JsonOpt = False,
 ) -> None:
     """Per-axis accuracy (100 − MAPE, thesis Eq. 4.2), RMSE, p95/max error (mm) and lag (s)."""
-    from follow.evaluate import ASSOCIATIONS, evaluate, joint_smoothness
-    from follow.trajectories import RUN_TCP_TOPIC, load_joint_commands, load_trajectory
+    from follow.evaluate import ASSOCIATIONS, evaluate, joint_smoothness, peak_speed_m_s
+    from follow.trajectories import RUN_TCP_TOPIC, load_arm_delay_ms, load_joint_commands, load_trajectory
 
     ref = load_trajectory(reference, ref_topic)
     robot = load_trajectory(run, run_topic or RUN_TCP_TOPIC)
@@ -174,15 +174,24 @@ def evaluate_cmd(
     ev = evaluate(ref, robot, max_lag_s=max_lag, association=associate, max_diff_s=max_diff)
     commands = load_joint_commands(run)
     smooth = joint_smoothness(*commands) if commands is not None else None
+    arm = {"arm_delay_ms": load_arm_delay_ms(run), "peak_tcp_speed_m_s": peak_speed_m_s(robot)}
     if plot is not None:
         from follow.plots import plot_axes
 
         plot_axes(ref, robot, ev, plot, title=run.name)
     if as_json:
-        print_json(ev.to_dict() | ({"plot": str(plot)} if plot else {})
+        print_json(ev.to_dict() | arm | ({"plot": str(plot)} if plot else {})
                    | ({"joints": smooth.to_dict()} if smooth else {}))
         return
     console.print(evaluation_table(ev, f"{run.name} vs {reference.name}"))
+    arm_parts = []
+    if arm["peak_tcp_speed_m_s"] is not None:
+        arm_parts.append(f"measured peak TCP speed {arm['peak_tcp_speed_m_s']:.3f} m/s")
+    if arm["arm_delay_ms"] is not None:
+        arm_parts.append(f"command → motion delay {arm['arm_delay_ms']:.1f} ms (what the run identified and predicted "
+                         "the target over; the lag above is what remained)")
+    if arm_parts:
+        console.print("arm: " + "; ".join(arm_parts))
     if smooth is not None:
         console.print(f"joint commands: peak speed {smooth.peak_speed_rad_s:.2f} rad/s, peak acceleration "
                       f"{smooth.peak_accel_rad_s2:.2f} rad/s², p99 jerk {smooth.p99_jerk_rad_s3:.0f} rad/s³")

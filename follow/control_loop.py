@@ -19,7 +19,8 @@ Plug-in objects (built inside the loop by picklable factories, e.g. ``functools.
 * ``robot_factory() -> Robot`` (``functools.partial(follow.robots.open_robot, profile.robot)``)
 * ``planner_factory(state) -> planner`` with ``set_goal(T_base_tool (4,4) | None, t_s)`` and
   ``update(q_actual_rad, t_s) -> q_set (6,)``
-* ``envelope_factory(state) -> envelope`` with ``filter(q_set, t_s, last_target_t_s) -> decision`` having
+* ``envelope_factory(state) -> envelope`` with ``filter(q_set, t_s, last_target_t_s, q_measured, qd_measured) ->
+  decision`` having
   ``q_command_rad``, ``events`` (objects with ``kind`` / ``detail``, or strings) and ``halted``.
 """
 
@@ -61,7 +62,7 @@ COLUMNS: tuple[str, ...] = (
     "t_s", "robot_t_s", "period_s", "busy_s",
     *(f"q_actual_rad_{i}" for i in range(6)), *(f"q_command_rad_{i}" for i in range(6)),
     "tcp_x_m", "tcp_y_m", "tcp_z_m", "tcp_qx", "tcp_qy", "tcp_qz", "tcp_qw",
-    "safety_mode", "runtime_state", "halted", "goal_t_s",
+    "safety_mode", "runtime_state", "halted", "goal_t_s", "arm_delay_s", "arm_delay_identified",
 )
 WIDTH = len(COLUMNS)
 COL = {name: i for i, name in enumerate(COLUMNS)}
@@ -78,7 +79,8 @@ class Planner(Protocol):
 class Envelope(Protocol):
     """What the loop needs from a safety envelope (see follow.safety.SafetyEnvelope)."""
 
-    def filter(self, q_setpoint_rad: FloatArray, t_s: float, last_target_t_s: float | None) -> Any: ...
+    def filter(self, q_setpoint_rad: FloatArray, t_s: float, last_target_t_s: float | None,
+               q_measured_rad: FloatArray | None = None, qd_measured_rad_s: FloatArray | None = None) -> Any: ...
 
 
 @dataclass(frozen=True)
@@ -354,7 +356,7 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
                 if T_goal is not None:
                     last_target_t = goal_t
             q_set = planner.update(state.q_rad, t)
-            decision = envelope.filter(q_set, t, last_target_t)
+            decision = envelope.filter(q_set, t, last_target_t, state.q_rad, state.qd_rad_s)
             sent = robot.command(decision.q_command_rad)
             kinds, details = _event_kinds(decision.events)
             if tuple(kinds) != active and kinds:
@@ -367,6 +369,8 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
             row[16:19] = T[:3, 3]
             row[19:23] = _quat_xyzw(T[:3, :3])
             row[23:27] = (state.safety_mode, state.runtime_state, float(bool(decision.halted)), goal_t)
+            row[27] = getattr(envelope, "arm_delay_s", math.nan)
+            row[28] = float(getattr(envelope, "identified_delay_s", None) is not None)
             ring.push(row)
             prev_t = t
             cycles += 1

@@ -87,6 +87,7 @@ class EngineCore:
         self.planner.reset(q0, t_start_s)
         self.envelope.reset(q0, t_start_s)
         self.last_target_t_s: float | None = None
+        self.arm_delay_s = self.envelope.arm_delay_s  # the delay the last frame was predicted over, s
 
     def warm_up(self, frame: DepthFrame) -> None:
         """Run the compiled kernels once (perception on ``frame``, IK at the start pose) so no JIT time lands in
@@ -97,11 +98,16 @@ class EngineCore:
         warm_up()
         self.model.ik(self.T_start)
 
-    def on_frame(self, frame: DepthFrame) -> FrameResult:
-        """Perceive, map and hand the goal to the planner; times every stage (ms)."""
+    def on_frame(self, frame: DepthFrame, arm_delay_s: float | None = None) -> FrameResult:
+        """Perceive, map and hand the goal to the planner; times every stage (ms).
+
+        ``arm_delay_s``: the arm's command → motion delay the target is predicted over (s); None: this core's own
+        envelope's (identified from the cycles it filtered — a replay; a live session passes the loop's)."""
         t0 = self.timer()
         detection = self.pipeline.process(frame)
         t1 = self.timer()
+        self.arm_delay_s = self.envelope.arm_delay_s if arm_delay_s is None else float(arm_delay_s)
+        self.mapper.set_arm_delay_s(self.arm_delay_s)
         target = detection.point_m
         goal = self.mapper.update(target, frame.stamp_s)
         if target is not None and bool(np.all(np.isfinite(target))):
@@ -118,7 +124,7 @@ class EngineCore:
         """One control cycle: planner setpoint → safety envelope → the command to send."""
         t0 = self.timer()
         q_set = self.planner.update(state.q_rad, state.t_s)
-        decision = self.envelope.filter(q_set, state.t_s, self.last_target_t_s)
+        decision = self.envelope.filter(q_set, state.t_s, self.last_target_t_s, state.q_rad, state.qd_rad_s)
         return CycleResult(state.t_s, decision.q_command_rad, decision, (self.timer() - t0) * 1e3)
 
 
@@ -145,6 +151,8 @@ class SessionSummary:
     stage_stats: dict[str, StageStats] = field(default_factory=dict)
     safety_events: dict[str, int] = field(default_factory=dict)
     stopped_by: str = "end of recording"
+    arm_delay_ms: float | None = None
+    arm_delay_status: str = ""
 
     def to_dict(self) -> dict[str, object]:
         """Plain data for ``--json`` and the run's metadata."""
@@ -153,6 +161,7 @@ class SessionSummary:
             "duration_s": self.duration_s, "wall_s": self.wall_s, "dropped_frames": self.dropped_frames,
             "stage_ms": {k: {"mean": v.mean_ms, "p99": v.p99_ms, "max": v.max_ms} for k, v in self.stage_stats.items()},
             "safety_events": self.safety_events, "stopped_by": self.stopped_by,
+            "arm_delay_ms": self.arm_delay_ms, "arm_delay_status": self.arm_delay_status,
         }
 
 
@@ -184,6 +193,18 @@ class SafetyLog:
         for ended in self.active - decision.active:
             self.run.safety(t_s, f"{ended}_cleared", "", level=0)
         self.active = set(decision.active)
+
+
+def describe_arm_delay(envelope: SafetyEnvelope) -> tuple[float, str]:
+    """(the command → motion delay in use at the end, ms; how it was obtained: "fixed by robot.arm_delay_s",
+    "identified (correlation 0.98)" or "not identified (<why>): nominal 35 ms used")."""
+    delay_ms = envelope.arm_delay_s * 1e3
+    if envelope.robot.arm_delay_s is not None:
+        return delay_ms, "fixed by robot.arm_delay_s"
+    est = envelope.delay_estimator
+    if est.delay_s is not None:
+        return delay_ms, f"identified (correlation {est.correlation:.2f})"
+    return delay_ms, f"not identified ({est.status}): nominal {delay_ms:.0f} ms used"
 
 
 def _pace(rate: float, wall_start: float, sim_elapsed_s: float) -> None:
@@ -262,7 +283,7 @@ def replay(profile: Profile, recording: str | Path, output: str | Path, *, force
                 run.raw_nearest(frame.stamp_s, det.raw_nearest_m)
             if result.goal.published and result.goal.T_base_goal is not None:
                 run.goal(frame.stamp_s, result.goal.T_base_goal)
-            run.timing(frame.stamp_s, stage_ms, det.stage_points)
+            run.timing(frame.stamp_s, stage_ms, det.stage_points, arm_delay_s=core.arm_delay_s)
             if progress is not None:
                 progress(summary.frames, total)
         if core is None:
@@ -284,6 +305,8 @@ def replay(profile: Profile, recording: str | Path, output: str | Path, *, force
         summary.dropped_frames = camera.dropped_frames
         summary.stage_stats = stage_statistics(samples)
         summary.safety_events = dict(safety_log.counts)
+        if core is not None:
+            summary.arm_delay_ms, summary.arm_delay_status = describe_arm_delay(core.envelope)
         run.close({k: str(v) for k, v in summary.to_dict().items()})
         camera.close()
     return summary

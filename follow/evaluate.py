@@ -256,3 +256,17 @@ def evaluate(reference: Trajectory, robot: Trajectory, max_lag_s: float = 1.0, *
              "min": float(np.min(dist_mm)), "max": float(np.max(dist_mm)), "p95": float(np.percentile(dist_mm, 95))}
     lag, lag_note = estimate_lag_s(reference, robot, max_lag_s)
     return Evaluation(axes, rmse_3d, int(t.size), (lo, hi), lag, lag_note, warnings, stats, association)
+
+
+def peak_speed_m_s(trajectory: Trajectory) -> float | None:
+    """The highest speed (m/s) between consecutive samples of ``trajectory`` (the chord over each interval); None
+    with fewer than two samples. On a run's ``/follow/tcp_pose`` (the arm's measured TCP, every control period)
+    this is the arm's measured peak TCP speed, what the safety envelope bounds."""
+    if len(trajectory.t_s) < 2:
+        return None
+    dt = np.diff(trajectory.t_s)
+    step = np.linalg.norm(np.diff(trajectory.p_m, axis=0), axis=1)
+    ok = dt > 0
+    if not ok.any():
+        return None
+    return float(np.max(step[ok] / dt[ok]))

@@ -30,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
+import math
 import signal
 import threading
 import time
@@ -230,6 +231,10 @@ class _Session:
         self.last_target_host_s = 0.0
         self.pacer: Any = None
         self.cpu_start: tuple[float, float] | None = None  # (process CPU s, host monotonic s) when the loop started
+        self.arm_delay_s = math.nan  # the loop envelope's command → motion delay (s), from the newest row
+        self.arm_delay_identified = False
+        self.late_cycles = 0  # periods longer than LATE_FACTOR × nominal so far
+        self.nominal_period_s = 0.0
         self.camera_dropped = 0
         self.pre_row: FloatArray | None = None
         self.first_capture_s = 0.0
@@ -259,6 +264,10 @@ class _Session:
         st.safety_mode, st.runtime_state = int(last[COL["safety_mode"]]), int(last[COL["runtime_state"]])
         st.halted = bool(last[COL["halted"]])
         st.cycles = self.rows_seen
+        self.arm_delay_s = float(last[COL["arm_delay_s"]])
+        self.arm_delay_identified = bool(last[COL["arm_delay_identified"]])
+        if skip < rows.shape[0] and self.nominal_period_s:
+            self.late_cycles += int(np.sum(rows[skip:, COL["period_s"]] > LATE_FACTOR * self.nominal_period_s))
         if self.run is None:
             return
         if self.offset_s is None:  # before the first frame: no clock yet; the last row becomes the start state
@@ -300,7 +309,8 @@ class _Session:
             self.run.raw_nearest(frame.stamp_s, det.raw_nearest_m)
         if result.goal.published and result.goal.T_base_goal is not None:
             self.run.goal(frame.stamp_s, result.goal.T_base_goal)
-        self.run.timing(frame.stamp_s, stage_ms, det.stage_points)
+        self.run.timing(frame.stamp_s, stage_ms, det.stage_points,
+                        arm_delay_s=self.arm_delay_s if math.isfinite(self.arm_delay_s) else None)
 
     # ------------------------------------------------------------------ status
     def push_status(self, loop: ControlLoop, slot: LatestFrame, t0: float, period_s: float) -> None:
@@ -318,7 +328,7 @@ class _Session:
             if recent.size:
                 st.period_median_ms = float(np.median(recent) * 1e3)
                 st.period_p99_ms = float(np.percentile(recent, 99) * 1e3)
-            st.late_cycles = int(sum(int(np.sum(p > LATE_FACTOR * period_s)) for p in self.periods))
+            st.late_cycles = self.late_cycles
         st.target_age_s = now - self.last_target_host_s if self.last_target_host_s else None
         if self.status_cb is not None:
             self.status_cb(st)
@@ -370,6 +380,7 @@ class _Session:
                 loop = ControlLoop(spec, mode="process" if self.loop_mode == "process" else "thread")
                 info = loop.start()
                 period_s = float(info["control_period_s"])
+                self.nominal_period_s = period_s
                 q0 = np.asarray(info["q_rad"], dtype=np.float64)
                 self.summary.control_hz = 1.0 / period_s
                 live_profile = profile.replace(robot=dataclasses.replace(profile.robot, control_period_s=period_s))
@@ -464,7 +475,7 @@ class _Session:
                 T = core.T_start if row is None else row_pose(row)
                 self.run.cycle(frame.stamp_s, T, q, np.zeros(6), q)
                 self.prev_row = row
-        result = core.on_frame(frame)
+        result = core.on_frame(frame, self.arm_delay_s if math.isfinite(self.arm_delay_s) else None)
         goal = result.goal
         point = result.detection.point_m
         has_target = point is not None and bool(np.all(np.isfinite(point)))  # as EngineCore's fresh target
@@ -500,6 +511,11 @@ class _Session:
         if result is not None:
             s.cycles, s.missed_cycles = result.cycles, result.missed_cycles
             s.loop_cpu_share = result.cpu_share
+        if math.isfinite(self.arm_delay_s):
+            s.arm_delay_ms = self.arm_delay_s * 1e3
+            s.arm_delay_status = ("fixed by robot.arm_delay_s" if self.profile.robot.arm_delay_s is not None
+                                  else "identified" if self.arm_delay_identified
+                                  else f"not identified: nominal {s.arm_delay_ms:.0f} ms used")
             if result.error is not None:
                 s.error = result.error.one_line()
                 s.stopped_by = f"robot: {result.error.one_line()}"

@@ -61,6 +61,7 @@ class TargetMapper:
         self._deadband = Deadband(config.deadband_m)
         self._origin_cam: FloatArray | None = None
         self._published: FloatArray | None = None
+        self._base_horizon_s: float | None = None
 
     @property
     def origin_m(self) -> FloatArray | None:
@@ -89,6 +90,15 @@ class TargetMapper:
         self._published = self._deadband.update(clipped, t_s)
         published = before is None or not np.array_equal(before, self._published)
         return GoalUpdate(self._goal(), position, published, clamped)
+
+    def set_arm_delay_s(self, delay_s: float) -> None:
+        """Predict the target a further ``delay_s`` s ahead (the arm's command → motion delay), on top of the
+        profile's ``mapping.smoothing.predict_s``; only the Kalman smoother predicts (the others cannot)."""
+        horizon = getattr(self._smoother, "horizon_s", None)
+        if horizon is not None:
+            if self._base_horizon_s is None:
+                self._base_horizon_s = float(horizon)
+            self._smoother.horizon_s = self._base_horizon_s + max(0.0, float(delay_s))  # type: ignore[union-attr]
 
     def _goal(self) -> FloatArray | None:
         if self._published is None:

@@ -214,9 +214,19 @@ class RobotConfig:
     q_start_deg: Vec6 = (30.0, -90.0, 90.0, -90.0, -90.0, 0.0)
     max_joint_speed_rad_s: float = _f(math.pi, gt=0.0, hi=2 * math.pi, unit="rad/s")
     max_joint_accel_rad_s2: float = _f(15.0, gt=0.0, hi=100.0, unit="rad/s²")
-    servoj_lookahead_s: float = _f(0.1, 0.03, 0.2, unit="s")
-    servoj_gain: float = _f(300.0, 100.0, 2000.0)
-    sim_latency_s: float = _f(0.0, 0.0, 0.5, unit="s")
+    # servoJ's lookahead and gain (URScript manual ranges); the defaults are UR's own client library's and ROS drivers'
+    servoj_lookahead_s: float = _f(0.03, 0.03, 0.2, unit="s")
+    servoj_gain: float = _f(2000.0, 100.0, 2000.0)
+    # the simulated arm: "servoj" answers as a UR's servoJ does (transport delay, then the lookahead/gain law, joint
+    # speed and acceleration limits: follow/servoj.py); "ideal" moves the instant it is told (within
+    # the profile's speed and acceleration limits) after a pure delay of sim_latency_s
+    sim_plant: Literal["servoj", "ideal"] = "servoj"
+    # command → motion delay of the simulated arm, s: ≈ 35 ms on a UR5 (field reports). For "servoj" it is the
+    # transport delay plus the lookahead (the law's lag), so it must be ≥ servoj_lookahead_s
+    sim_latency_s: float = _f(0.035, 0.0, 0.5, unit="s")
+    # the arm's command → motion delay that the lead bound and the target prediction use, s: None (default)
+    # identifies it online from the robot's own feedback (follow/latency.py); a number fixes it
+    arm_delay_s: float | None = _f(None, 0.0, 0.5, unit="s")
     q_min_deg: Vec6 | None = None
     q_max_deg: Vec6 | None = None
     # rtde backend (host: "HOST" or "rtde://HOST"; the ports are UR's fixed 29999 / 30003 / 30004)
@@ -412,6 +422,11 @@ def _cross_check(obj: Any, path: str) -> None:
     if isinstance(obj, CropConfig) and obj.min_depth_m >= obj.max_depth_m:
         raise ConfigError(f"{path}.min_depth_m ({obj.min_depth_m}) must be below {path}.max_depth_m ({obj.max_depth_m})",
                           "lower min_depth_m or raise max_depth_m")
+    if isinstance(obj, RobotConfig) and obj.sim_plant == "servoj" and obj.sim_latency_s < obj.servoj_lookahead_s - 1e-12:
+        raise ConfigError(f"{path}.sim_latency_s {obj.sim_latency_s:g} s is shorter than the servo law's own lag "
+                          f"({path}.servoj_lookahead_s {obj.servoj_lookahead_s:g} s)",
+                          f"set {path}.sim_latency_s ≥ {obj.servoj_lookahead_s:g}, or {path}.sim_plant=ideal for an "
+                          "arm that moves at once")
     if isinstance(obj, SafetyConfig):
         if obj.singularity_slow_from >= obj.singularity_halt_at:
             raise ConfigError(f"{path}.singularity_slow_from must be below {path}.singularity_halt_at",

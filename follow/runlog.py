@@ -66,10 +66,14 @@ class RunLog:
         self.recorder.write_joints(JOINTS_TOPIC, stamp_s, q_rad, qd_rad_s)
         self.recorder.write_joints(COMMAND_TOPIC, stamp_s, q_command_rad)
 
-    def timing(self, stamp_s: float, stage_ms: dict[str, float], points: dict[str, int]) -> None:
-        """Per-frame stage timings (ms) and point counts."""
+    def timing(self, stamp_s: float, stage_ms: dict[str, float], points: dict[str, int],
+               arm_delay_s: float | None = None) -> None:
+        """Per-frame stage timings (ms) and point counts; ``arm_delay_s``: the arm's command → motion delay the
+        frame's target was predicted over (s), logged as ``arm_delay_ms``."""
         values = {f"{k}_ms": f"{v:.4f}" for k, v in stage_ms.items()}
         values.update({f"{k}_points": str(v) for k, v in points.items()})
+        if arm_delay_s is not None:
+            values["arm_delay_ms"] = f"{arm_delay_s * 1e3:.3f}"
         self.recorder.write_diagnostic(TIMING_TOPIC, stamp_s, "timing", "", values)
 
     def safety(self, stamp_s: float, kind: str, detail: str, level: int = 1) -> None:

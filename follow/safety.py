@@ -40,6 +40,8 @@ import numpy as np
 from follow.errors import SafetyError
 from follow.frames import FloatArray
 from follow.kinematics import URModel, manipulability_condition
+from follow.latency import DelayEstimator
+from follow.lead_guard import LeadGuard
 from follow.profile import RobotConfig, SafetyConfig
 
 EVENT_KINDS = (
@@ -55,6 +57,8 @@ EVENT_KINDS = (
     "tcp_speed_clamped",
     "singularity_slow",
     "singularity_halt",
+    "arm_lead_limited",
+    "measured_speed_governed",
 )
 
 
@@ -64,6 +68,7 @@ Detail = Callable[[], str]
 _CACHE_SIZE = 4  # configurations whose FK / Jacobian are kept (setpoint, command, probe)
 _BOX_SLACK_M = 1e-12  # what the box-braking bound keeps in hand for floating point, m
 _BLEND_STEPS = 16  # bisection steps of the braking blend (resolution 2⁻¹⁶ of the velocity change)
+_DELAY_REFRESH_CYCLES = 25  # how often the lead bound takes the newest identified delay (50 ms at 500 Hz)
 
 
 @dataclass
@@ -332,6 +337,11 @@ class SafetyEnvelope:
         self.inner_lo_m = self.box_lo_m + shrink
         self.inner_hi_m = self.box_hi_m - shrink
         self.levers_m = joint_levers_m(model)
+        self.lead_guard = LeadGuard(robot, config, self.model, self.v_max_rad_s)
+        self.delay_estimator = DelayEstimator(self.dt_s)
+        self.nominal_arm_delay_s = self.lead_guard.params.command_to_motion_s  # before identification, s
+        self._fixed_delay_s = robot.arm_delay_s
+        self._cycles_measured = 0
         self.counts: dict[str, int] = dict.fromkeys(EVENT_KINDS, 0)
         self._active: set[str] = set()
         self._q = np.zeros(6)
@@ -378,6 +388,10 @@ class SafetyEnvelope:
         self._q_set_prev = None
         self._t_s = t_s
         self._active = set()
+        self.lead_guard.reset(self._q)
+        self.delay_estimator.reset()
+        self._cycles_measured = 0
+        self.lead_guard.set_command_to_motion_s(self.arm_delay_s)
         self._ready = True
 
     # ------------------------------------------------------------ kinematics, memoised per configuration
@@ -415,13 +429,17 @@ class SafetyEnvelope:
     def _inside_box(p: FloatArray, lo: FloatArray, hi: FloatArray) -> bool:
         return bool((p >= lo).all() and (p <= hi).all())
 
-    def filter(self, q_setpoint_rad: FloatArray, t_s: float, last_target_t_s: float | None) -> SafetyDecision:
+    def filter(self, q_setpoint_rad: FloatArray, t_s: float, last_target_t_s: float | None,
+               q_measured_rad: FloatArray | None = None, qd_measured_rad_s: FloatArray | None = None) -> SafetyDecision:
         """The command for this cycle from the planner's setpoint.
 
         Args:
             q_setpoint_rad: the planner's joint setpoint (6,), rad (may be anything, NaN included).
             t_s: this cycle's time, s.
             last_target_t_s: when the last fresh target was perceived (None: none yet), s.
+            q_measured_rad / qd_measured_rad_s: the arm's measured joints (6,), rad, and speeds (6,), rad/s, this
+                cycle: with them the command's lead over the arm is bounded (:mod:`follow.lead_guard`), so the arm's
+                own motion — not only the commands — stays under the TCP speed cap and the joint speed limits.
         """
         if not self._ready:
             raise SafetyError("the safety envelope was used before reset()", "call reset(q_actual, t) first")
@@ -448,12 +466,17 @@ class SafetyEnvelope:
             if target is None:
                 halted = True
 
+        lead: tuple[float, FloatArray, float, bool] | None = None
+        if q_measured_rad is not None and qd_measured_rad_s is not None:
+            lead = self._lead_scale(q_measured_rad, qd_measured_rad_s, t_s, fired, now)
         if target is None:
             self._q_set_prev = None
             v_des = np.zeros(6)
             speed_scale = 0.0
         else:
             v_des, speed_scale = self._desired_velocity(target, t_s, fired, now)
+            if lead is not None and lead[0] < 1.0:
+                v_des = v_des * lead[0]
             if speed_scale == 0.0:
                 halted = True
 
@@ -473,6 +496,8 @@ class SafetyEnvelope:
             self._event("joint_position_clamped", lambda: "command at a hard joint limit: held", t_s, fired, now)
             q_new = np.clip(q_new, self.q_lo_hard, self.q_hi_hard)
             v_new = (q_new - self._q) / dt
+        if lead is not None:
+            q_new, v_new = self._bound_lead(q_new, v_new, lead[1], lead[2], t_s, fired, now)
         p_new = self._fk(q_new)[:3, 3]
         if not self._inside_box(p_new, self.box_lo_m, self.box_hi_m):
             # brake as hard as the acceleration limit allows; hold only when even that command would leave the box
@@ -488,7 +513,61 @@ class SafetyEnvelope:
         self._v = v_new
         self._t_s = t_s
         self._active = now
+        self.lead_guard.remember(q_new)
+        if lead is not None:
+            self._identify(q_new, np.asarray(q_measured_rad, dtype=np.float64))
         return SafetyDecision(q_new.copy(), fired, frozenset(now), halted, speed_scale)
+
+    def _identify(self, q_sent_rad: FloatArray, q_measured_rad: FloatArray) -> None:
+        """Feed the delay identification; every ``_DELAY_REFRESH_CYCLES`` hand the lead bound the current delay."""
+        self.delay_estimator.update(q_sent_rad, q_measured_rad)
+        self._cycles_measured += 1
+        if self._fixed_delay_s is None and self._cycles_measured % _DELAY_REFRESH_CYCLES == 0:
+            self.lead_guard.set_command_to_motion_s(self.arm_delay_s)
+
+    @property
+    def identified_delay_s(self) -> float | None:
+        """The arm's command → motion delay identified from its feedback so far (s), or None (see
+        :attr:`follow.latency.DelayEstimator.status` for why)."""
+        return self.delay_estimator.delay_s
+
+    @property
+    def arm_delay_s(self) -> float:
+        """The command → motion delay in use (s): ``robot.arm_delay_s`` when the profile fixes it, else the identified
+        one, else the nominal servoJ delay (5 ms of transport + the lookahead)."""
+        if self._fixed_delay_s is not None:
+            return float(self._fixed_delay_s)
+        found = self.delay_estimator.delay_s
+        return self.nominal_arm_delay_s if found is None else float(found)
+
+    def _lead_scale(self, q_measured_rad: FloatArray, qd_measured_rad_s: FloatArray, t_s: float,
+                    fired: list[SafetyEvent], now: set[str]) -> tuple[float, FloatArray, float, bool] | None:
+        """The lead guard's view of the current command (:meth:`follow.lead_guard.LeadGuard.speed_scale`); None for
+        a malformed measurement (then the commands alone are bounded this cycle)."""
+        q_m = np.asarray(q_measured_rad, dtype=np.float64)
+        qd_m = np.asarray(qd_measured_rad_s, dtype=np.float64)
+        if q_m.shape != (6,) or qd_m.shape != (6,) or not (np.isfinite(q_m).all() and np.isfinite(qd_m).all()):
+            return None
+        scale, q_p, v_meas, governed = self.lead_guard.speed_scale(self._q, q_m, qd_m)
+        if governed:
+            self._event("measured_speed_governed", lambda: f"measured TCP speed {v_meas:.3f} m/s near the cap "
+                        f"{self.config.max_tcp_speed_m_s} m/s: lead bound lowered", t_s, fired, now)
+        return scale, q_p, v_meas, governed
+
+    def _bound_lead(self, q_new: FloatArray, v_new: FloatArray, q_predicted_rad: FloatArray, v_meas: float,
+                    t_s: float, fired: list[SafetyEvent], now: set[str]) -> tuple[FloatArray, FloatArray]:
+        """The command pulled toward the predicted arm where its lead would still let the arm outrun the caps."""
+        decision = self.lead_guard.limit(q_new, q_predicted_rad, v_meas)
+        if not decision.limited:
+            return q_new, v_new
+        self._event("arm_lead_limited", lambda: f"command {decision.lead_m * 1e3:.1f} mm ahead of the arm at most: "
+                    "held back so the arm's catch-up stays under the caps", t_s, fired, now)
+        q_out = np.clip(decision.q_command_rad, self.q_lo_hard, self.q_hi_hard)
+        return q_out, (q_out - self._q) / self.dt_s
+
+    def set_command_to_motion_s(self, delay_s: float) -> None:
+        """The arm's command → motion delay (s), identified online or fixed by the profile (for the lead bound)."""
+        self.lead_guard.set_command_to_motion_s(delay_s)
 
     def _brake_before_limits(self, v_rad_s: FloatArray, t_s: float, fired: list[SafetyEvent],
                              now: set[str]) -> FloatArray:

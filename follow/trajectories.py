@@ -111,6 +111,28 @@ def load_joint_commands(run: str | Path, topic: str = "/follow/joint_command") -
     return (np.array(ts), np.array(qs)) if ts else None
 
 
+def load_arm_delay_ms(run: str | Path) -> float | None:
+    """The arm's command → motion delay (ms) a run last predicted over (``arm_delay_ms`` of its ``/follow/timing``,
+    identified online or fixed by the profile); None for a file without it (a CSV, a bag, an older run)."""
+    from follow.runlog import TIMING_TOPIC
+
+    p = Path(run)
+    if not p.is_file():
+        return None
+    with open(p, "rb") as f:
+        if f.read(8) != b"\x89MCAP0\r\n":
+            return None
+    if TIMING_TOPIC not in index_mcap(p).topics:
+        return None
+    found: float | None = None
+    for _, _, _, msg in iter_messages(p, {TIMING_TOPIC}):
+        for status in getattr(msg, "status", [msg]):
+            for kv in getattr(status, "values", ()):
+                if kv.key == "arm_delay_ms":
+                    found = float(kv.value)
+    return found
+
+
 def load_trajectory(path: str | Path, topic: str | None = None) -> Trajectory:
     """Load a trajectory from CSV, TUM text, an MCAP or a ROS 1 / ROS 2 bag (a PoseStamped topic: ``topic``, else
     the reference or the run's TCP, else the only PoseStamped topic). Stamps in seconds, positions in metres."""

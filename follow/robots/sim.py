@@ -1,11 +1,17 @@
-"""A simulated UR arm: kinematic plant tracking servoJ setpoints within joint speed and acceleration limits.
+"""A simulated UR arm in simulated time: a servoJ-like controller (default) or an ideal arm.
 
-Each control period the plant moves every joint toward the latest setpoint as fast as its limits allow without
-overshooting (velocity bounded by ``max_joint_speed_rad_s``, by the discrete-time braking speed √(2·a·|error|), and by
-error / period so a reachable setpoint is reached in one period, as servoJ with ``time = period`` does); the
-change of velocity per period is bounded by ``max_joint_accel_rad_s2``. An optional pure delay (``sim_latency_s``)
-models the controller's command-to-motion latency. Time is simulated: ``wait_cycle`` advances it by one period, so
-results never depend on the speed of the machine.
+``robot.sim_plant``:
+
+* ``servoj`` (default): the arm answers as a UR controller's servoJ does — a transport delay, then the
+  lookahead/gain tracking law within the joint speed and acceleration limits (:mod:`follow.servoj`).
+  ``robot.sim_latency_s`` is the command → motion delay that results (transport + ``servoj_lookahead_s``; 35 ms by
+  default, what field reports give for a UR5), and the law uses the profile's ``servoj_lookahead_s`` and
+  ``servoj_gain`` — the values the rtde backend sends a real controller.
+* ``ideal``: the arm is where it was told to be, one period after it was told (after a pure delay of
+  ``sim_latency_s``, 0: at once) — no dynamics, so it moves exactly as the envelope-bounded commands do. A stop
+  decelerates within the acceleration limit. The baseline every figure of the realistic arm is shown beside.
+
+Time is simulated: ``wait_cycle`` advances it by one period, so results never depend on the speed of the machine.
 """
 
 from __future__ import annotations
@@ -19,10 +25,11 @@ from follow.frames import FloatArray
 from follow.kinematics import URModel, model_by_name
 from follow.profile import RobotConfig
 from follow.robots.base import RobotState
+from follow.servoj import ServoJPlant, servoj_params
 
 
 class SimRobot:
-    """Kinematic UR simulator implementing the Robot protocol (see module docstring)."""
+    """UR simulator implementing the Robot protocol (see module docstring)."""
 
     def __init__(self, config: RobotConfig, model: URModel | None = None) -> None:
         self.config = config
@@ -30,6 +37,9 @@ class SimRobot:
         self._dt = float(config.control_period_s)
         self._vmax = float(config.max_joint_speed_rad_s)
         self._amax = float(config.max_joint_accel_rad_s2)
+        self._servoj: ServoJPlant | None = None
+        if config.sim_plant == "servoj":
+            self._servoj = ServoJPlant(servoj_params(config), np.zeros(6))
         self._delay_cycles = round(config.sim_latency_s / self._dt)
         self.reset(np.deg2rad(np.asarray(config.q_start_deg, dtype=np.float64)), 0.0)
 
@@ -42,6 +52,8 @@ class SimRobot:
         self._qd = np.zeros(6)
         self._setpoint = self._q.copy()
         self._pending: deque[FloatArray] = deque([self._q.copy()] * self._delay_cycles)
+        if self._servoj is not None:
+            self._servoj.reset(self._q)
         self._stopping = False
         self._closed = False
         self.commands_sent = 0
@@ -50,6 +62,13 @@ class SimRobot:
     def control_period_s(self) -> float:
         """Control period in seconds."""
         return self._dt
+
+    @property
+    def command_to_motion_s(self) -> float:
+        """The simulated arm's command → motion delay on a ramp, s (what an identification should find)."""
+        if self._servoj is not None:
+            return self._servoj.params.command_to_motion_s
+        return self._delay_cycles * self._dt
 
     def state(self) -> RobotState:
         """Actual joints, velocities and TCP at the current simulated time."""
@@ -65,7 +84,9 @@ class SimRobot:
                               "every command must pass the safety envelope first")
         self._stopping = False
         self.commands_sent += 1
-        if self._delay_cycles:
+        if self._servoj is not None:
+            self._servoj.command(q)
+        elif self._delay_cycles:
             self._pending.append(q.copy())
             self._setpoint = self._pending.popleft()
         else:
@@ -74,21 +95,26 @@ class SimRobot:
 
     def wait_cycle(self) -> RobotState:
         """Advance the plant by one control period and return the new state."""
-        target = self._q if self._stopping else self._setpoint
-        error = target - self._q
-        # the fastest speed from which a discrete-time stop at amax still ends at the setpoint
-        a_dt = self._amax * self._dt
-        braking = a_dt * (np.sqrt(0.25 + 2.0 * np.abs(error) / (a_dt * self._dt)) - 0.5)
-        speed = np.minimum.reduce([np.full(6, self._vmax), braking, np.abs(error) / self._dt])
-        v_des = np.sign(error) * speed
-        if self._stopping:
-            v_des = np.zeros(6)
-        dv = np.clip(v_des - self._qd, -self._amax * self._dt, self._amax * self._dt)
-        self._qd = np.clip(self._qd + dv, -self._vmax, self._vmax)
-        self._q = self._q + self._qd * self._dt
+        if self._servoj is not None:
+            plant = self._servoj
+            if self._stopping:
+                plant.stop(self._amax)
+            plant.step()
+            self._q, self._qd = plant.q_rad.copy(), plant.qd_rad_s.copy()
+        else:
+            self._ideal_step()
         self._cycle += 1
         self._t = self._t0 + self._cycle * self._dt
         return self.state()
+
+    def _ideal_step(self) -> None:
+        if self._stopping:  # stopJ: decelerate to rest within the acceleration limit
+            a_dt = self._amax * self._dt
+            self._qd = np.sign(self._qd) * np.maximum(np.abs(self._qd) - a_dt, 0.0)
+            self._q = self._q + self._qd * self._dt
+            return
+        self._qd = (self._setpoint - self._q) / self._dt
+        self._q = self._setpoint.copy()
 
     def stop(self) -> None:
         """Decelerate to rest within the acceleration limit (like stopJ)."""

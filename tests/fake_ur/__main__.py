@@ -31,6 +31,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--script-out", type=Path, help="write the last uploaded URScript here")
     ap.add_argument("--faults", nargs="*", default=[], metavar="KIND[=ARG]@T",
                     help="drop|protective_stop|estop|stop_program|delay=S|stall, T s after the first servoJ")
+    ap.add_argument("--servo-delay-s", type=float, default=0.005,
+                    help="servoJ transport delay inside the controller before its lookahead/gain law, s")
     ap.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO for the plant thread")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
@@ -42,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
                   protective_stop=args.protective_stop, plant_hz=args.plant_hz or (500.0 if parts[0] >= 5 else 125.0),
                   control_port=args.control_port,
                   log_path=args.log, script_path=args.script_out, faults=[parse_fault(f) for f in args.faults],
-                  realtime=not args.no_realtime)
+                  realtime=not args.no_realtime, servo_delay_s=args.servo_delay_s)
     ctl = FakeController(opt)
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

@@ -141,7 +141,8 @@ class PassEnvelope:
     def __init__(self, stale_s: float | None = None) -> None:
         self.stale_s = stale_s
 
-    def filter(self, q_set: NDArray[np.float64], t_s: float, last_target_t_s: float | None) -> Decision:
+    def filter(self, q_set: NDArray[np.float64], t_s: float, last_target_t_s: float | None,
+               q_measured: NDArray[np.float64] | None = None, qd_measured: NDArray[np.float64] | None = None) -> Decision:
         if self.stale_s is not None and (last_target_t_s is None or t_s - last_target_t_s > self.stale_s):
             return Decision(q_set, ["stale_target"], True)
         return Decision(q_set)

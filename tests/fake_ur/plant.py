@@ -1,4 +1,5 @@
-"""A kinematic UR5 for the fake controller: joints track servoJ / moveJ targets within speed and accel limits.
+"""A kinematic UR5 for the fake controller: joints track servoJ targets as a UR's servoJ does (the project's servoJ
+plant law, :mod:`follow.servoj`, after a transport delay) and moveJ targets within speed and accel limits.
 
 Units: rad, rad/s, rad/s², m. The TCP pose is UR's ``p[x, y, z, rx, ry, rz]`` (rotation vector) in the
 controller's base frame, from the UR5 DH table (thesis Table B.1).
@@ -7,10 +8,13 @@ controller's base frame, from the UR5 DH table (thesis Table B.1).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+
+from follow.servoj import DEFAULT_TRANSPORT_DELAY_S, servoj_advance
 
 FloatArray = NDArray[np.float64]
 
@@ -58,7 +62,8 @@ def tcp_pose(q_rad: FloatArray) -> list[float]:
 class Plant:
     """Joint-space kinematics with a tracking controller.
 
-    Modes: ``idle`` (hold), ``servo`` (track ``target`` with a first-order lag of ``lookahead_s``), ``move``
+    Modes: ``idle`` (hold), ``servo`` (servoJ: the target reaches the law ``transport_delay_s`` later, then
+    ``q̈ = gain·(target − q − lookahead·q̇)`` within the speed and acceleration limits), ``move``
     (go to ``target`` at ``speed``/``accel``), ``stop`` (decelerate at ``accel`` to rest), ``halt`` (a safety stop:
     decelerate at the hard limit).
     """
@@ -72,10 +77,21 @@ class Plant:
     speed_rad_s: float = math.pi
     accel_rad_s2: float = 40.0
     lookahead_s: float = 0.1
+    gain: float = 300.0
+    transport_delay_s: float = DEFAULT_TRANSPORT_DELAY_S
+    period_s: float = 0.002
+    _transit: deque[FloatArray] = field(default_factory=deque)
 
-    def servo(self, target_rad: FloatArray, lookahead_s: float) -> None:
-        """Track a servoJ target."""
-        self.mode, self.target_rad, self.lookahead_s = "servo", np.asarray(target_rad, float), lookahead_s
+    def servo(self, target_rad: FloatArray, lookahead_s: float, gain: float = 300.0) -> None:
+        """This period's servoJ target (the control script re-issues the latest one every period)."""
+        if self.mode != "servo":  # entering servo: the law holds the arm until the first target came through
+            self._transit.clear()
+            self.target_rad = self.q_rad.copy()
+        self.mode, self.lookahead_s, self.gain = "servo", lookahead_s, gain
+        self._transit.append(np.asarray(target_rad, float))
+        keep = max(0, math.floor(self.transport_delay_s / self.period_s + 0.5))
+        while len(self._transit) > keep:
+            self.target_rad = self._transit.popleft()
 
     def move(self, target_rad: FloatArray, speed_rad_s: float, accel_rad_s2: float) -> None:
         """Start a moveJ to ``target_rad``."""
@@ -104,10 +120,13 @@ class Plant:
     def step(self, dt_s: float) -> None:
         """Advance ``dt_s`` seconds."""
         if self.mode == "servo":
-            qd_want = (self.target_rad - self.q_rad) / max(self.lookahead_s, dt_s)
-            qd_want = np.clip(qd_want, -self.max_speed_rad_s, self.max_speed_rad_s)
-            accel = self.max_accel_rad_s2
-        elif self.mode == "move":
+            n_sub = max(1, math.ceil(dt_s / 0.002 - 1e-9))
+            q, qd = self.q_rad.copy(), self.qd_rad_s.copy()
+            servoj_advance(q, qd, np.asarray(self.target_rad, float), self.gain, self.lookahead_s, dt_s / n_sub, n_sub,
+                           self.max_speed_rad_s, self.max_accel_rad_s2)
+            self.q_rad, self.qd_rad_s = q, qd
+            return
+        if self.mode == "move":
             err = self.target_rad - self.q_rad
             # speed that still allows stopping at the target: v = sqrt(2 a |e|)
             v_stop = np.sqrt(2.0 * self.accel_rad_s2 * np.abs(err))

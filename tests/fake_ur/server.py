@@ -77,6 +77,7 @@ class Options:
     log_path: Path | None = None
     script_path: Path | None = None
     realtime: bool = True
+    servo_delay_s: float = 0.005  # servoJ transport delay inside the controller (on top of the network's), s
     faults: list[tuple[str, float, float]] = field(default_factory=list)  # (kind, arg, at_s after first servoJ)
 
 
@@ -113,7 +114,10 @@ class FakeController:
     def __init__(self, options: Options) -> None:
         self.opt = options
         self.lock = threading.RLock()
-        self.plant = Plant()
+        from follow.servoj import warm_up
+
+        warm_up()  # the servo law's compiled kernel, before the first tick needs it
+        self.plant = Plant(period_s=1.0 / options.plant_hz, transport_delay_s=options.servo_delay_s)
         self.t_s = 0.0
         self.runtime_state = RUNTIME_STOPPED
         self.safety_mode = SAFETY_MODE_NORMAL
@@ -261,7 +265,7 @@ class FakeController:
     def _realtime(self, cmd: int) -> None:
         d = self.in_double
         if cmd == 11:
-            self.plant.servo(np.array(d[0:6]), min(max(d[9], 0.03), 0.2))
+            self.plant.servo(np.array(d[0:6]), min(max(d[9], 0.03), 0.2), min(max(d[10], 100.0), 2000.0))
         elif cmd == 26:  # get_steptime
             self.out_double[0] = 1.0 / self.opt.plant_hz
         elif cmd == 9:

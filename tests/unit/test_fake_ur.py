@@ -75,7 +75,7 @@ def test_plant_tracks_servo_target_within_limits() -> None:
 
 
 def test_plant_movej_arrives_and_stop_decelerates() -> None:
-    plant = Plant()
+    plant = Plant(transport_delay_s=0.005, period_s=0.002)
     target = plant.q_rad + 0.2
     plant.move(target, 1.0, 5.0)
     for _ in range(2000):
@@ -83,9 +83,12 @@ def test_plant_movej_arrives_and_stop_decelerates() -> None:
         if plant.arrived:
             break
     assert plant.arrived and np.allclose(plant.q_rad, target)
-    plant.servo(target + 1.0, 0.03)
-    for _ in range(100):
+    q_servo = plant.q_rad.copy()
+    for k in range(100):
+        plant.servo(target + 1.0, 0.03, 2000.0)  # the control script re-issues the target every period
         plant.step(0.002)
+        if k < 2:  # the transport delay: the law has not seen the target yet
+            assert np.allclose(plant.q_rad, q_servo)
     assert np.all(plant.qd_rad_s > 0.5)
     v0 = float(np.max(np.abs(plant.qd_rad_s)))
     plant.stop(10.0)

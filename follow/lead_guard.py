@@ -1,0 +1,165 @@
+"""How far a joint command may lead the arm's measured state: the envelope's bound on the arm's own motion.
+
+The envelope's command stream respects the TCP speed cap, but a real arm lags it (a transport delay, then
+servoJ's lookahead/gain law, :mod:`follow.servoj`) and then catches up — faster than the cap when the command has
+run ahead. Under that law a joint's speed peaks where its acceleration is zero, i.e. where
+``q_target − q = lookahead · q̇``; for the TCP, at any peak of ``|J q̇|`` (J fixed over the short motion),
+``q̇ᵀJᵀJ (q_target − q − lookahead·q̇) = 0`` and Cauchy–Schwarz give ``|J q̇| ≤ |J (q_target − q)| / lookahead``.
+So the arm can never outrun the cap while every target, when it reaches the law, is within ``lookahead · cap``
+(TCP) and ``lookahead · v_max`` (each joint) of where the arm then is.
+
+:class:`LeadGuard` keeps that true for the command it is given: it predicts where the arm will be when this
+command reaches the law — the measured joints and speeds carried through the commands still in transit, with the
+same law (the transport delay from the identified command → motion delay minus the lookahead). Two stages:
+
+* :meth:`LeadGuard.speed_scale`: once the current command's lead passes ``SOFT_FROM`` of the bound, the
+  envelope's speed caps are scaled down linearly to 0 at the bound, so the command stream slows smoothly (within
+  its acceleration limit) and the arm catches up;
+* :meth:`LeadGuard.limit`: the last resort — a command whose lead is still beyond the bound is pulled toward the
+  prediction until it is inside.
+
+When the measured TCP speed itself comes within 2 % of the cap (the law of a real controller is not exactly this
+one) the bound shrinks in proportion. Pure: numpy, numba and the kinematics.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from follow.frames import FloatArray
+from follow.kinematics import URModel
+from follow.profile import RobotConfig, SafetyConfig
+from follow.servoj import DEFAULT_TRANSPORT_DELAY_S, servoj_advance, servoj_params, warm_up
+
+LEAD_MARGIN = 0.02  # the lead is kept within 98 % of the bound: discretisation and the prediction's error
+SOFT_FROM = 0.9  # lead, as a fraction of the bound, from which the command's speed caps scale down
+GOVERN_FROM = 0.98  # measured TCP speed, as a fraction of the cap, from which the bound shrinks
+MAX_TRANSPORT_S = 0.5  # longest transport delay the history covers, s
+
+
+@dataclass
+class LeadDecision:
+    """What the guard did this cycle.
+
+    Attributes:
+        q_command_rad: the command to send (6,), rad.
+        limited: the command was pulled toward the predicted arm.
+        governed: the measured TCP speed was near the cap and the bound shrank.
+        measured_tcp_speed_m_s: the arm's measured TCP speed (m/s).
+        lead_m: the TCP lead of the (limited) command over the predicted arm (m).
+    """
+
+    q_command_rad: FloatArray
+    limited: bool
+    governed: bool
+    measured_tcp_speed_m_s: float
+    lead_m: float
+
+
+@numba.njit(cache=True)
+def _predict(q_m: FloatArray, qd_m: FloatArray, history: FloatArray, head: int, n_transit: int, gain: float,
+             lookahead_s: float, h_s: float, n_sub: int, vmax: float, amax: float) -> FloatArray:  # pragma: no cover
+    """The joints (6,) when the next command reaches the law: from (q_m, qd_m), ``n_transit`` periods under the
+    commands still in transit — the last ``n_transit`` rows of the ring ``history`` before ``head``, oldest first."""
+    q = q_m.copy()
+    qd = qd_m.copy()
+    size = history.shape[0]
+    for i in range(n_transit):
+        target = history[(head - n_transit + i) % size]
+        servoj_advance(q, qd, target, gain, lookahead_s, h_s, n_sub, vmax, amax)
+    return q
+
+
+class LeadGuard:
+    """Bounds the command's lead over the arm (see the module docstring).
+
+    Args:
+        robot: the robot section (period, servoJ lookahead and gain, joint limits).
+        safety: the safety section (the TCP speed cap).
+        model: the arm's kinematics.
+        v_max_rad_s: the envelope's joint speed limits (6,), rad/s.
+    """
+
+    def __init__(self, robot: RobotConfig, safety: SafetyConfig, model: URModel, v_max_rad_s: FloatArray) -> None:
+        warm_up()
+        self.model = model
+        self.params = servoj_params(robot, DEFAULT_TRANSPORT_DELAY_S)
+        self.dt_s = float(robot.control_period_s)
+        self.cap_m_s = float(safety.max_tcp_speed_m_s)
+        self.v_max_rad_s = np.asarray(v_max_rad_s, dtype=np.float64)
+        self.n_sub, self.h_s = self.params.substeps
+        size = max(2, math.ceil(MAX_TRANSPORT_S / self.dt_s) + 1)
+        self._history = np.zeros((size, 6))
+        self._head = 0
+        self.transport_s = DEFAULT_TRANSPORT_DELAY_S
+        self.predicted_arm_rad(np.zeros(6), np.zeros(6))  # compile the predictor now, not in a control cycle
+
+    def reset(self, q_rad: FloatArray) -> None:
+        """Forget the commands in transit; the arm at rest at ``q_rad`` (6,), rad."""
+        self._history[:] = np.asarray(q_rad, dtype=np.float64)
+        self._head = 0
+
+    def set_command_to_motion_s(self, delay_s: float) -> None:
+        """The arm's command → motion delay (s), identified or fixed: the transport is that minus the lookahead."""
+        self.transport_s = min(MAX_TRANSPORT_S, max(0.0, float(delay_s) - self.params.lookahead_s))
+
+    @property
+    def transit_cycles(self) -> int:
+        """Commands in transit when one is sent (the transport delay in whole periods)."""
+        return min(self._history.shape[0] - 1, max(0, math.floor(self.transport_s / self.dt_s + 0.5)))
+
+    def predicted_arm_rad(self, q_measured_rad: FloatArray, qd_measured_rad_s: FloatArray) -> FloatArray:
+        """Where the arm will be (6,), rad, when the next command reaches the law."""
+        p = self.params
+        return _predict(np.asarray(q_measured_rad, dtype=np.float64), np.asarray(qd_measured_rad_s, dtype=np.float64),
+                        self._history, self._head, self.transit_cycles, p.gain, p.lookahead_s, self.h_s, self.n_sub,
+                        p.max_speed_rad_s, p.max_accel_rad_s2)
+
+    def _bounds(self, v_meas: float) -> tuple[float, FloatArray, bool]:
+        """(TCP lead bound m, joint lead bounds (6,) rad, governed) for a measured TCP speed ``v_meas`` m/s."""
+        L = self.params.lookahead_s
+        bound_tcp = (1.0 - LEAD_MARGIN) * L * self.cap_m_s
+        governed = v_meas > GOVERN_FROM * self.cap_m_s
+        if governed:
+            bound_tcp *= GOVERN_FROM * self.cap_m_s / v_meas
+        return bound_tcp, (1.0 - LEAD_MARGIN) * L * self.v_max_rad_s, governed
+
+    def _lead_ratio(self, q_c: FloatArray, q_p: FloatArray, bound_tcp: float, bound_joint: FloatArray) -> tuple[float, float]:
+        """(the worst of lead / bound over the TCP and the joints, the TCP lead m) of command ``q_c``."""
+        e = q_c - q_p
+        lead = float(np.linalg.norm(self.model.jacobian(q_p)[:3] @ e))
+        return max(lead / bound_tcp, float(np.max(np.abs(e) / bound_joint))), lead
+
+    def speed_scale(self, q_command_rad: FloatArray, q_measured_rad: FloatArray,
+                    qd_measured_rad_s: FloatArray) -> tuple[float, FloatArray, float, bool]:
+        """For the current command: (the factor in [0, 1] for the envelope's speed caps, the predicted arm (6,) rad,
+        the measured TCP speed m/s, whether the bound is governed by it)."""
+        q_m = np.asarray(q_measured_rad, dtype=np.float64)
+        qd_m = np.asarray(qd_measured_rad_s, dtype=np.float64)
+        v_meas = float(np.linalg.norm(self.model.jacobian(q_m)[:3] @ qd_m))
+        bound_tcp, bound_joint, governed = self._bounds(v_meas)
+        q_p = self.predicted_arm_rad(q_m, qd_m)
+        ratio, _ = self._lead_ratio(np.asarray(q_command_rad, dtype=np.float64), q_p, bound_tcp, bound_joint)
+        scale = 1.0 if ratio <= SOFT_FROM else max(0.0, (1.0 - ratio) / (1.0 - SOFT_FROM))
+        return scale, q_p, v_meas, governed
+
+    def limit(self, q_command_rad: FloatArray, q_predicted_rad: FloatArray, measured_tcp_speed_m_s: float) -> LeadDecision:
+        """The command, pulled toward the predicted arm ``q_predicted_rad`` (from :meth:`speed_scale`) when its lead
+        is beyond the bound (call :meth:`remember` with what is finally sent)."""
+        q_c = np.asarray(q_command_rad, dtype=np.float64)
+        q_p = np.asarray(q_predicted_rad, dtype=np.float64)
+        bound_tcp, bound_joint, governed = self._bounds(measured_tcp_speed_m_s)
+        ratio, lead = self._lead_ratio(q_c, q_p, bound_tcp, bound_joint)
+        if ratio <= 1.0:
+            return LeadDecision(q_c, False, governed, measured_tcp_speed_m_s, lead)
+        q_out = q_p + (q_c - q_p) / ratio
+        return LeadDecision(q_out, True, governed, measured_tcp_speed_m_s, lead / ratio)
+
+    def remember(self, q_sent_rad: FloatArray) -> None:
+        """Note a command as sent (it is in transit from now on)."""
+        self._history[self._head % self._history.shape[0]] = q_sent_rad
+        self._head = (self._head + 1) % self._history.shape[0]

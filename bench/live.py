@@ -5,7 +5,11 @@ its own process — on the real-time simulator and on the real ur_rtde client ag
 for comparison, with the loop as a thread of this process. Prints median / p99 / max control period, p99 |jitter|,
 missed and late cycles, the camera rate, perception and capture → goal latency, and how fast the stop went out after
 the session ended (a requested stop) or after a protective stop injected into the fake controller (a fault), and
-the CPU time the hypervisor stole from this VM meanwhile (late cycles on a shared VM coincide with it).
+the CPU time the hypervisor stole from this VM meanwhile (late cycles on a shared VM coincide with it), and each
+process's CPU share (cores kept busy on average): the control loop's process (the robot client's threads included),
+this process (capture, perception, run logging) and the fake controller — with the frames perception kept out of
+those the camera delivered (the loop must leave perception the camera's rate on 2 cores; target: the loop ≤ 0.3 of a
+core at 500 Hz).
 
 The floor of the machine is measured in the same run: ``cyclictest`` (rt-tests, C, SCHED_FIFO 99, memory locked,
 CPU latency 0 µs) wakes every 2 ms alongside each case and counts its own wake-ups later than one period — cycles
@@ -103,6 +107,17 @@ class Row:
     ended: str
     steal_ms: float
     floor: Floor | None = None
+    fake_cpu_share: float | None = None
+
+
+def process_cpu_s(pid: int) -> float:
+    """User + system CPU time (s) of process ``pid`` so far (Linux /proc; 0 elsewhere)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
 
 
 def steal_ms() -> float:
@@ -124,6 +139,8 @@ def run_case(case: Case, seconds: float, host: str) -> Row:
     fake = FakeUR(host, *(["--faults", case.fault] if case.fault else [])) if case.robot == "rtde" else None
     steal0 = steal_ms()
     cyclic = CyclicTest()
+    fake_cpu0, wall0 = (process_cpu_s(fake.proc.pid) if fake else 0.0), time.monotonic()
+    fake_share: float | None = None
     try:
         summary = run_live(profile, None, duration_s=seconds, loop_mode=case.mode)
         ended = summary.stopped_by
@@ -134,8 +151,9 @@ def run_case(case: Case, seconds: float, host: str) -> Row:
     finally:
         floor = cyclic.finish()
         if fake is not None:
+            fake_share = (process_cpu_s(fake.proc.pid) - fake_cpu0) / max(1e-9, time.monotonic() - wall0)
             fake.close()
-    return Row(case, summary, ended, steal_ms() - steal0, floor)
+    return Row(case, summary, ended, steal_ms() - steal0, floor, fake_share)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -160,7 +178,8 @@ def main(argv: list[str] | None = None) -> None:
     table = Table(title=f"`follow follow` (robust, synthetic camera 30 Hz) — control loop at 500 Hz, {seconds:g} s "
                         f"per case, {os.cpu_count()} CPUs")
     for col in ("case", "cycles", "median ms", "p99 ms", "max ms", "p99 |jitter| ms", "missed", "late > 1.5×",
-                "fps", "perception ms (p99)", "capture→goal ms (p99)", "stop after ms", "VM steal ms",
+                "fps", "frames kept", "CPU loop / engine / fake", "perception ms (p99)", "capture→goal ms (p99)",
+                "stop after ms", "VM steal ms",
                 "floor: cyclictest late > 2 ms (max ms)"):
         table.add_column(col, justify="left" if col == "case" else "right")
     for r in rows:
@@ -169,7 +188,10 @@ def main(argv: list[str] | None = None) -> None:
         latency = s.stage_stats.get("latency")
         table.add_row(r.case.name, str(s.cycles), f"{s.period_median_ms:.3f}", f"{s.period_p99_ms:.3f}",
                       f"{s.period_max_ms:.3f}", f"{s.jitter_p99_ms:.3f}", str(s.missed_cycles), str(s.late_cycles),
-                      f"{s.camera_fps_hz:.1f}", f"{perception.p99_ms:.2f}" if perception else "—",
+                      f"{s.camera_fps_hz:.1f}", f"{s.frames}/{s.frames + s.dropped_frames}",
+                      f"{s.loop_cpu_share:.2f} / {s.engine_cpu_share:.2f} / "
+                      + (f"{r.fake_cpu_share:.2f}" if r.fake_cpu_share is not None else "—"),
+                      f"{perception.p99_ms:.2f}" if perception else "—",
                       f"{latency.p99_ms:.2f}" if latency else "—",
                       f"{s.stop_latency_ms:.3f}" if s.stop_latency_ms is not None else "—", f"{r.steal_ms:.0f}",
                       _floor_text(r.floor))
@@ -178,13 +200,16 @@ def main(argv: list[str] | None = None) -> None:
     time.sleep(seconds)
     idle_floor = idle.finish()
     table.add_row("machine floor: cyclictest alone, idle", str(idle_floor.wakeups if idle_floor else "—"),
-                  *("",) * 11, _floor_text(idle_floor))
+                  *("",) * 13, _floor_text(idle_floor))
     console.print(table)
     for r in rows:
         s = r.summary
         console.print(f"{r.case.name}: {r.ended}; {s.cycles} cycles, p99 period {s.period_p99_ms:.3f} ms, max "
                       f"{s.period_max_ms:.2f} ms, p99 |jitter| {s.jitter_p99_ms:.3f} ms, missed {s.missed_cycles}, "
-                      f"late {s.late_cycles}, stop after {s.stop_latency_ms or 0.0:.3f} ms; floor (cyclictest late > one "
+                      f"late {s.late_cycles}, stop after {s.stop_latency_ms or 0.0:.3f} ms; CPU loop "
+                      f"{s.loop_cpu_share:.2f} / engine {s.engine_cpu_share:.2f} / fake "
+                      + (f"{r.fake_cpu_share:.2f}" if r.fake_cpu_share is not None else "—")
+                      + f" of a core; frames kept {s.frames}/{s.frames + s.dropped_frames}; floor (cyclictest late > one "
                       f"period, max ms): {_floor_text(r.floor)}", soft_wrap=True)
     console.print(f"machine floor, cyclictest alone on the idle machine: {_floor_text(idle_floor)}", soft_wrap=True)
     by = {r.case.name: r.summary for r in rows}

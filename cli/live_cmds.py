@@ -13,7 +13,7 @@ from rich.panel import Panel
 from rich.table import Table
 
 from cli.options import ForceOpt, JsonOpt, ProfileOpt, SetOpt, resolve_profile
-from cli.render import console, err_console, print_json, session_table
+from cli.render import arm_delay_warning, console, err_console, print_json, session_table
 
 if TYPE_CHECKING:
     from follow.live import LiveStatus, LiveSummary
@@ -86,6 +86,9 @@ def finish(summary: LiveSummary, as_json: bool, title: str) -> None:
         print_json(summary.to_dict())
     else:
         console.print(summary_view(summary, title))
+        warning = arm_delay_warning(summary)
+        if warning is not None and not summary.error:
+            console.print(f"[yellow]note:[/yellow] {warning}")
         if summary.output != Path(""):
             console.print(f"wrote {summary.output}")
     if summary.interrupted:

@@ -13,6 +13,7 @@ import typer
 from cli import import_cmds, live_cmds, perception_cmds
 from cli.options import ForceOpt, JsonOpt, ProfileOpt, SetOpt, resolve_profile
 from cli.render import (
+    arm_delay_warning,
     comparison_table,
     console,
     err_console,
@@ -142,6 +143,9 @@ def replay_cmd(
         print_json(summary.to_dict())
         return
     console.print(session_table(summary, f"Replay with {prof.name}"))
+    warning = arm_delay_warning(summary)
+    if warning is not None:
+        console.print(f"[yellow]note:[/yellow] {warning}")
     console.print(f"wrote {summary.output}")
 
 
@@ -207,20 +211,24 @@ def demo_cmd(
     scenario: Annotated[str, typer.Option("--scenario", help="Synthetic scenario.")] = "thesis-xyz",
     as_json: JsonOpt = False,
 ) -> None:
-    """Record a synthetic session, replay it on the simulated UR5 (vg_sor and robust), evaluate, plot."""
+    """Record a synthetic session, replay it on the simulated UR5 with servoJ's 35 ms delay (vg_sor, robust) and on
+    the ideal arm (robust), evaluate, plot."""
     from follow.demo import run_demo
 
     with staged_progress(not as_json) as stage:
         result = run_demo(out, scenario=scenario, progress=stage)
     if as_json:
-        print_json({name: ev.to_dict() for name, ev in result.evaluations.items()})
+        print_json({name: ev.to_dict() | {"peak_tcp_speed_m_s": result.peak_tcp_speed_m_s.get(name),
+                                          "arm_delay_ms": result.runs[name].arm_delay_ms}
+                    for name, ev in result.evaluations.items()})
         return
     console.print(f"recorded {result.recording.output} ({result.recording.frames} frames) and {result.recording.reference}")
     for name, run in result.runs.items():
         console.print(session_table(run, f"Replay with {name}"))
     for name, ev in result.evaluations.items():
         console.print(evaluation_table(ev, f"{scenario} replayed with {name}"))
-    console.print(comparison_table(result.evaluations))
+    console.print(comparison_table(result.evaluations, result.peak_tcp_speed_m_s,
+                                   {name: run.arm_delay_ms for name, run in result.runs.items()}))
     for name, path in result.plots.items():
         console.print(f"plot ({name}): {path}")
 

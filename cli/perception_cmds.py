@@ -31,6 +31,10 @@ RorOpt = Annotated[str | None, typer.Option("--ror", help="RadiusOutlierRemoval 
 CropOpt = Annotated[str | None, typer.Option("--crop", help="Depth crop MIN,MAX, m (e.g. 0.5,1.85), or off.")]
 BackendOpt = Annotated[str | None, typer.Option("--backend", help="exact (PCL rules) or fast (organized image).")]
 NearestOpt = Annotated[str | None, typer.Option("--nearest", help="raw (nearest point) or robust (supported).")]
+FilterProfileOpt = Annotated[str | None, typer.Option(
+    "--profile", "-p", help="Profile name (see `follow profiles list`) or YAML path; default robust. Without it, "
+                            "--voxel/--sor/--ror/--crop run only those filters on the whole cloud, as PCL's tools do.")]
+DEFAULT_PROFILE = "robust"
 
 
 def _intrinsics(fx: float | None, fy: float | None, cx: float | None, cy: float | None,
@@ -47,17 +51,21 @@ def _point(p: np.ndarray | None) -> str:
 
 
 def filter_table(s: FilterSummary) -> Table:
-    """Points and compute time after each stage, like PCL's command-line tools report them."""
+    """Points and compute time after each stage, like PCL's command-line tools report them, and what each stage ran
+    with (a crop that did not run shows as ``off``, and says why when PCL-style flags turned it off)."""
     table = Table()
     for col in ("stage", "points", "ms"):
         table.add_column(col, justify="right")
+    table.add_column("settings", justify="left")
     # the "cloud" time (depth → points, NaNs dropped) belongs to the "valid" count
     timed = {("valid" if k == "cloud" else k): v for k, v in s.stage_ms.items()}
     for name, n in s.stage_points.items():
         ms = timed.get(name)
-        table.add_row(name, f"{n:,}", f"{ms:.3f}" if ms is not None else "")
+        table.add_row(name, f"{n:,}", f"{ms:.3f}" if ms is not None else "", s.settings.get(name, ""))
+        if name == "valid" and "crop" not in s.stage_points and "crop" in s.settings:
+            table.add_row("crop", "", "", s.settings["crop"])
     for name in (k for k in timed if k not in s.stage_points):
-        table.add_row(name, "", f"{timed[name]:.3f}")
+        table.add_row(name, "", f"{timed[name]:.3f}", s.settings.get(name, ""))
     table.add_row("[bold]total[/bold]", "", f"[bold]{s.total_ms:.3f}[/bold]")
     return table
 
@@ -65,7 +73,7 @@ def filter_table(s: FilterSummary) -> Table:
 def filter_cmd(
     source: InputArg,
     output: Annotated[Path | None, typer.Option("--output", "-o", help="The filtered cloud (PCD) to write.")] = None,
-    profile: ProfileOpt = "robust",
+    profile: FilterProfileOpt = None,
     overrides: SetOpt = None,
     voxel: VoxelOpt = None,
     sor: SorOpt = None,
@@ -85,18 +93,25 @@ def filter_cmd(
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
-    """Run a profile's filter chain on one cloud or frame; write the filtered cloud; print points per stage."""
-    from follow.inspect_tools import filter_input, stage_overrides
+    """Run a profile's filter chain on one cloud or frame; write the filtered cloud; print points per stage.
 
-    extra = stage_overrides(voxel=voxel, sor=sor, ror=ror, crop=crop, backend=backend, nearest=nearest)
-    prof = resolve_profile(profile, [*extra, *(overrides or [])])
+    With --voxel/--sor/--ror/--crop and no --profile only those filters run, on the whole cloud (the exact backend),
+    as PCL's pcl_voxel_grid / pcl_outlier_removal do; with --profile they change that profile's stages.
+    """
+    from follow.inspect_tools import filter_input, filter_overrides
+
+    extra, pcl_style = filter_overrides(profile_given=profile is not None, voxel=voxel, sor=sor, ror=ror, crop=crop,
+                                        backend=backend, nearest=nearest)
+    prof = resolve_profile(profile or DEFAULT_PROFILE, [*extra, *(overrides or [])])
     s = filter_input(prof, source, output, frame_index=frame, depth_topic=depth_topic,
-                     intrinsics=_intrinsics(fx, fy, cx, cy, depth_unit), data_format=data_format, force=force)
+                     intrinsics=_intrinsics(fx, fy, cx, cy, depth_unit), data_format=data_format, force=force,
+                     pcl_style=pcl_style)
     if as_json:
         print_json(s.to_dict())
         return
     frame_text = f" frame {s.frame_index}" if s.frame_index is not None else ""
-    console.print(f"{s.source}{frame_text} through profile {s.profile} ({s.backend} backend)", highlight=False)
+    through = "PCL-style flags" if s.pcl_style else f"profile {s.profile}"
+    console.print(f"{s.source}{frame_text} through {through} ({s.backend} backend)", highlight=False)
     console.print(filter_table(s))
     console.print(f"raw nearest point: {_point(s.raw_nearest_m)}", highlight=False)
     if s.target_m is not None:

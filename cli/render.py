@@ -81,17 +81,25 @@ def evaluation_table(ev: Evaluation, title: str = "Accuracy per axis") -> Table:
     return table
 
 
-def comparison_table(rows: dict[str, Evaluation]) -> Table:
-    """Accuracy per axis of several runs next to the thesis' numbers."""
+def comparison_table(rows: dict[str, Evaluation], peak_tcp_m_s: dict[str, float | None] | None = None,
+                     arm_delay_ms: dict[str, float | None] | None = None) -> Table:
+    """Accuracy per axis of several runs next to the thesis' numbers; with the arm's measured peak TCP speed (m/s)
+    and the command → motion delay it ran with (ms) when given."""
     table = Table(title="Per-axis accuracy (100 − MAPE), %")
-    for col in ("run", "X", "Y", "Z", "3-D RMSE mm", "lag ms"):
+    extra = [c for c, given in (("arm's peak TCP m/s", peak_tcp_m_s), ("arm delay ms", arm_delay_ms)) if given]
+    for col in ("run", "X", "Y", "Z", "3-D RMSE mm", "lag ms", *extra):
         table.add_column(col, justify="right")
     for name, ev in rows.items():
         acc = [f"{a.accuracy_pct:.2f}" if a.accuracy_pct is not None else "n/a" for a in ev.axes]
-        table.add_row(name, *acc, f"{ev.rmse_3d_mm:.2f}", f"{ev.lag_s * 1000:.1f}" if ev.lag_s is not None else "n/a")
+        cells = [name, *acc, f"{ev.rmse_3d_mm:.2f}", f"{ev.lag_s * 1000:.1f}" if ev.lag_s is not None else "n/a"]
+        for values in (peak_tcp_m_s, arm_delay_ms):
+            if values:
+                v = values.get(name)
+                cells.append("n/a" if v is None else f"{v:.3f}" if values is peak_tcp_m_s else f"{v:.1f}")
+        table.add_row(*cells)
     for name, (x, y, z) in THESIS_ACCURACY.items():
         table.add_row(f"[dim]{name}[/dim]", f"[dim]{x:.2f}[/dim]", f"[dim]{y:.2f}[/dim]", f"[dim]{z:.2f}[/dim]",
-                      "", "[dim]140 (latency)[/dim]")
+                      "", "[dim]140 (latency)[/dim]", *([""] * len(extra)))
     return table
 
 
@@ -103,6 +111,19 @@ def session_table(s: SessionSummary, title: str = "Replay") -> Table:
         table.add_column(col, justify="right")
     for name, st in s.stage_stats.items():
         table.add_row(name, f"{st.mean_ms:.3f}", f"{st.p99_ms:.3f}", f"{st.max_ms:.3f}")
+    captions = []
     if s.safety_events:
-        table.caption = "safety: " + ", ".join(f"{k} ×{v}" for k, v in sorted(s.safety_events.items()))
+        captions.append("safety: " + ", ".join(f"{k} ×{v}" for k, v in sorted(s.safety_events.items())))
+    if s.arm_delay_ms is not None:
+        captions.append(f"arm's command → motion delay {s.arm_delay_ms:.1f} ms ({s.arm_delay_status})")
+    if captions:
+        table.caption = "\n".join(captions)
     return table
+
+
+def arm_delay_warning(s: SessionSummary) -> str | None:
+    """One line for a session whose arm delay could not be identified (the run stayed safe on the nominal one)."""
+    if not s.arm_delay_status.startswith("not identified"):
+        return None
+    return (f"the arm's command → motion delay was {s.arm_delay_status} — the envelope and the prediction stayed on "
+            "it; if the arm moved, fix the delay with --set robot.arm_delay_s=SECONDS")

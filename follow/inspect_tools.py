@@ -34,6 +34,11 @@ RECORDING_SUFFIXES = (".mcap",)
 PCD_FORMATS = ("binary", "ascii", "binary_compressed")
 # an organized cloud is treated as a pinhole image when x/z and y/z are linear in u and v to this RMS (rad)
 PINHOLE_FIT_TOL = 1e-4
+# `follow filter` with stage flags and no --profile starts from no stage at all on the exact backend, as PCL's
+# command-line tools (pcl_voxel_grid, pcl_outlier_removal, pcl_passthrough) run only the filter they are asked for
+PCL_STYLE_BASE = ("perception.backend=exact", "perception.crop.enabled=false", "perception.voxel.enabled=false",
+                  "perception.ror.enabled=false", "perception.sor.enabled=false")
+PCL_STYLE_ORIGIN = "PCL-style flags without --profile"
 
 
 @dataclass(frozen=True)
@@ -139,6 +144,38 @@ def stage_overrides(*, voxel: str | None = None, sor: str | None = None, ror: st
         out.append(f"perception.backend={backend}")
     if nearest is not None:
         out.append(f"perception.nearest.method={nearest}")
+    return out
+
+
+def filter_overrides(*, profile_given: bool, voxel: str | None = None, sor: str | None = None, ror: str | None = None,
+                     crop: str | None = None, backend: str | None = None,
+                     nearest: str | None = None) -> tuple[list[str], bool]:
+    """`follow filter`'s plain options as profile overrides, and whether they are PCL-style.
+
+    PCL-style = a stage flag (``voxel``, ``sor``, ``ror``, ``crop``) without ``--profile`` (``profile_given``
+    False): then only the stages named run, on the whole cloud unless ``crop`` is given, on the exact (PCL-identical)
+    backend unless ``backend`` is given — what PCL's tools do with the same file (:data:`PCL_STYLE_BASE`); the
+    target still comes from the default profile's nearest-point settings. Otherwise the flags override the
+    profile's own stages and the rest of the profile (its depth crop included) stays. Formats as
+    :func:`stage_overrides`.
+    """
+    extra = stage_overrides(voxel=voxel, sor=sor, ror=ror, crop=crop, backend=backend, nearest=nearest)
+    pcl_style = not profile_given and any(v is not None for v in (voxel, sor, ror, crop))
+    return ([*PCL_STYLE_BASE, *extra] if pcl_style else extra), pcl_style
+
+
+def stage_settings(cfg: PerceptionConfig, pcl_style: bool = False) -> dict[str, str]:
+    """What each stage ran with, in chain order, for the stage table: the crop always (``off`` too: it is the
+    stage that changes counts most), the filters that are enabled, the nearest-point method."""
+    crop = f"{cfg.crop.min_depth_m:g}–{cfg.crop.max_depth_m:g} m" if cfg.crop.enabled else "off"
+    out = {"crop": f"{crop} ({PCL_STYLE_ORIGIN})" if pcl_style else crop}
+    if cfg.voxel.enabled:
+        out["voxel"] = f"leaf {cfg.voxel.leaf_m:g} m"
+    if cfg.ror.enabled:
+        out["ror"] = f"radius {cfg.ror.radius_m:g} m, min {cfg.ror.min_neighbors} neighbours"
+    if cfg.sor.enabled:
+        out["sor"] = f"k {cfg.sor.k}, {cfg.sor.std_mul:g} σ"
+    out["nearest"] = cfg.nearest.method
     return out
 
 
@@ -273,6 +310,11 @@ class FilterSummary:
         raw_nearest_m: the plain nearest valid point of the unfiltered input (m).
         true_tip_m: the ground truth of synthetic recordings, else None.
         points_written: points in the output cloud.
+        notes: remarks for the user (a backend that could not run, …).
+        pcl_style: the stages came from PCL-style flags without a profile (:func:`filter_overrides`); ``profile``
+            is then the default profile that supplied the nearest-point settings only.
+        settings: what each stage ran with (:func:`stage_settings`), e.g. ``{"crop": "off (PCL-style flags without
+            --profile)", "voxel": "leaf 0.01 m", "nearest": "robust"}``.
     """
 
     source: Path
@@ -290,6 +332,8 @@ class FilterSummary:
     true_tip_m: FloatArray | None = None
     points_written: int = 0
     notes: list[str] = field(default_factory=list)
+    pcl_style: bool = False
+    settings: dict[str, str] = field(default_factory=dict)
 
     @property
     def total_ms(self) -> float:
@@ -314,7 +358,8 @@ class FilterSummary:
                 "stage_ms": {k: round(v, 4) for k, v in self.stage_ms.items()}, "total_ms": round(self.total_ms, 4),
                 "target_m": _plain(self.target_m), "confidence": round(self.confidence, 4), "reason": self.reason,
                 "raw_nearest_m": _plain(self.raw_nearest_m), "true_tip_m": _plain(self.true_tip_m),
-                "target_error_mm": self.target_error_mm, "raw_error_mm": self.raw_error_mm, "notes": self.notes}
+                "target_error_mm": self.target_error_mm, "raw_error_mm": self.raw_error_mm, "notes": self.notes,
+                "pcl_style": self.pcl_style, "settings": self.settings}
 
 
 def _plain(p: FloatArray | None) -> list[float] | None:
@@ -373,7 +418,7 @@ def run_chain(cfg: PerceptionConfig, loaded: LoadedInput) -> tuple[Detection, Fl
 
 def filter_input(profile: Profile, source: str | Path, output: str | Path | None, *, frame_index: int | None = None,
                  depth_topic: str | None = None, intrinsics: ImageIntrinsics | None = None,
-                 data_format: str = "binary", force: bool = False) -> FilterSummary:
+                 data_format: str = "binary", force: bool = False, pcl_style: bool = False) -> FilterSummary:
     """Run ``profile``'s perception chain on one input and write the filtered cloud as PCD (like PCL's tools).
 
     Args:
@@ -385,6 +430,7 @@ def filter_input(profile: Profile, source: str | Path, output: str | Path | None
         intrinsics: intrinsics and depth unit of a depth image.
         data_format: ``binary``, ``ascii`` or ``binary_compressed``.
         force: overwrite an existing output.
+        pcl_style: ``profile`` was resolved from PCL-style flags (:func:`filter_overrides`); said in ``settings``.
     """
     if data_format not in PCD_FORMATS:
         raise ConfigError(f"--format {data_format!r} is not a PCD data format", f"choose {', '.join(PCD_FORMATS)}")
@@ -404,7 +450,7 @@ def filter_input(profile: Profile, source: str | Path, output: str | Path | None
     truth = loaded.frame.true_tip_m if loaded.frame is not None else None
     return FilterSummary(loaded.path, loaded.kind, loaded.frame_index, profile.name, backend, out,
                          dict(det.stage_points), dict(det.stage_ms), det.point_m, det.confidence, det.reason,
-                         det.raw_nearest_m, truth, len(cloud), notes)
+                         det.raw_nearest_m, truth, len(cloud), notes, pcl_style, stage_settings(cfg, pcl_style))
 
 
 @dataclass

@@ -56,7 +56,11 @@ from follow.frames import FloatArray
 
 TWO_PI = 2.0 * math.pi
 _ALPHA_UR = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
-_SING_S5 = 1e-10  # |sin q5| below this is the wrist singularity: q6 is free and kept at the reference value
+# The three singularities of the closed form (each needs its own care, see _ik_kernel):
+_SING_S5 = 1e-10  # |sin q5| below this is the wrist singularity: q6 is free and taken from the hint
+_SING_SHOULDER = 1e-14  # d4/r within this of 1 is the shoulder singularity: both q1 branches meet (FK of an
+#                          exactly singular q gives d4/r − 1 ≤ 1.1e-15 on every model)
+_TOL_ELBOW = 1e-10  # cos q3 beyond ±1 by less than this is the straight (or folded) elbow, not out of reach
 
 
 # ---------------------------------------------------------------- kernels (numba)
@@ -121,9 +125,33 @@ def _clamp_unit(x: float, tol: float) -> float:  # pragma: no cover
 
 
 @numba.njit(cache=True)
+def _snap_unit(x: float, tol: float) -> float:  # pragma: no cover
+    """±1 when within ``tol`` of ±1 on either side, NaN beyond ±(1 + tol), else ``x``."""
+    y = _clamp_unit(x, tol)
+    if abs(y) >= 1.0 - tol:
+        return math.copysign(1.0, y)
+    return y
+
+
+@numba.njit(cache=True)
 def _ik_kernel(d: FloatArray, a: FloatArray, T: FloatArray,
-               q6_ref: float) -> tuple[FloatArray, np.ndarray]:  # pragma: no cover
-    """All 8 branches; row k is valid where ``ok[k]``. Angles in (−π, π]."""
+               q6_hint: float) -> tuple[FloatArray, np.ndarray]:  # pragma: no cover
+    """All 8 branches; row k is valid where ``ok[k]``. Angles in (−π, π]; ``q6_hint`` (rad) is q6 at the wrist
+    singularity.
+
+    The singular poses, where a textbook closed form loses the answer to roundoff:
+
+    - shoulder (the wrist point o5 in the plane of axes 1 and 2, r = d4): both q1 branches meet, and asin near 1
+      turns a roundoff ε in d4/r into √ε in q1 (≈ 3e-8 rad), enough to tilt a singular wrist off its singularity;
+      d4/r within ``_SING_SHOULDER`` of 1 is snapped to 1, which moves the pose by d4·1e-14 m and q1 by
+      √(2e-14) ≈ 1.4e-7 rad at most.
+    - wrist (sin q5 = 0: axes 4 and 6 aligned): only q4 ± q6 is determined. ``|sin q5|`` is taken as the length of
+      (x6·n, y6·n), n the normal of the arm's plane: exact there, where ``sin(acos(cos q5))`` keeps only half the
+      digits (≈ 3e-8 for a q5 = 0 pose) and the q6 it implies is noise. Below ``_SING_S5`` q6 is the hint and q4
+      follows from it (the pose then moves by |sin q5|·|q6 − hint| ≤ 3.2e-10 rad at most).
+    - elbow (q3 = 0 or π: the arm straight or folded): cos q3 up to ``_TOL_ELBOW`` beyond ±1 is roundoff, not an
+      unreachable pose; q3 keeps √ε of it there, which moves the pose by ε only.
+    """
     d1, a2, a3, d4, d5, d6 = d[0], a[1], a[2], d[3], d[4], d[5]
     out = np.zeros((8, 6))
     ok = np.zeros(8, dtype=np.bool_)
@@ -137,7 +165,7 @@ def _ik_kernel(d: FloatArray, a: FloatArray, T: FloatArray,
     r = math.hypot(o5x, o5y)
     if r < 1e-12:
         return out, ok
-    s = _clamp_unit(d4 / r, 1e-12)
+    s = _snap_unit(d4 / r, _SING_SHOULDER)
     if math.isnan(s):
         return out, ok
     phi = math.atan2(o5y, o5x)
@@ -148,15 +176,15 @@ def _ik_kernel(d: FloatArray, a: FloatArray, T: FloatArray,
         c5 = _clamp_unit((px * s1 - py * c1 - d4) / d6, 1e-10)
         if math.isnan(c5):
             continue
+        # x6 and y6 along the normal of the arm's plane: (sin q5 cos q6, −sin q5 sin q6)
+        wx = T[0, 0] * s1 - T[1, 0] * c1
+        wy = T[0, 1] * s1 - T[1, 1] * c1
+        h5 = math.hypot(wx, wy)  # |sin q5|
         for i5 in range(2):
-            t5 = math.acos(c5) if i5 == 0 else -math.acos(c5)
-            s5 = math.sin(t5)
-            if abs(s5) < _SING_S5:
-                t6 = q6_ref
-            else:
-                wx = T[0, 0] * s1 - T[1, 0] * c1
-                wy = T[0, 1] * s1 - T[1, 1] * c1
-                t6 = math.atan2(-wy / s5, wx / s5)
+            sg = 1.0 if i5 == 0 else -1.0
+            s5 = sg * h5
+            t5 = math.atan2(s5, c5)
+            t6 = q6_hint if h5 < _SING_S5 else math.atan2(-sg * wy, sg * wx)
             s6, c6 = math.sin(t6), math.cos(t6)
             # o4 = o5 + d5·(s6·x6 + c6·y6); x4 = c5c6·x6 − c5s6·y6 − s5·z6
             o4x = o5x + d5 * (s6 * T[0, 0] + c6 * T[0, 1])
@@ -168,7 +196,7 @@ def _ik_kernel(d: FloatArray, a: FloatArray, T: FloatArray,
             X = c1 * o4x + s1 * o4y
             Y = o4z - d1
             t234 = math.atan2(x4z, c1 * x4x + s1 * x4y)
-            c3 = _clamp_unit((X * X + Y * Y - a2 * a2 - a3 * a3) / (2.0 * a2 * a3), 1e-10)
+            c3 = _clamp_unit((X * X + Y * Y - a2 * a2 - a3 * a3) / (2.0 * a2 * a3), _TOL_ELBOW)
             if math.isnan(c3):
                 continue
             for i3 in range(2):
@@ -202,9 +230,9 @@ def _shift_into(q: float, ref: float, lo: float, hi: float) -> float:  # pragma:
 
 @numba.njit(cache=True)
 def _ik_limited_kernel(d: FloatArray, a: FloatArray, lo: FloatArray, hi: FloatArray, T: FloatArray,
-                       q_ref: FloatArray) -> tuple[FloatArray, np.ndarray]:  # pragma: no cover
+                       q_ref: FloatArray, q6_hint: float) -> tuple[FloatArray, np.ndarray]:  # pragma: no cover
     """All branches, each joint shifted by 2πk to the value nearest ``q_ref`` inside the limits."""
-    sol, ok = _ik_kernel(d, a, T, q_ref[5])
+    sol, ok = _ik_kernel(d, a, T, q6_hint)
     for k in range(8):
         if not ok[k]:
             continue
@@ -218,9 +246,16 @@ def _ik_limited_kernel(d: FloatArray, a: FloatArray, lo: FloatArray, hi: FloatAr
 
 
 @numba.njit(cache=True)
+def _ik_limited_ref_kernel(d: FloatArray, a: FloatArray, lo: FloatArray, hi: FloatArray, T: FloatArray,
+                           q_ref: FloatArray) -> tuple[FloatArray, np.ndarray]:  # pragma: no cover
+    """:func:`_ik_limited_kernel` with ``q_ref[5]`` as the hint (one argument fewer to dispatch from Python)."""
+    return _ik_limited_kernel(d, a, lo, hi, T, q_ref, q_ref[5])
+
+
+@numba.njit(cache=True)
 def _ik_nearest_kernel(d: FloatArray, a: FloatArray, lo: FloatArray, hi: FloatArray, T: FloatArray,
                        q_ref: FloatArray) -> tuple[FloatArray, bool]:  # pragma: no cover
-    sol, ok = _ik_limited_kernel(d, a, lo, hi, T, q_ref)
+    sol, ok = _ik_limited_kernel(d, a, lo, hi, T, q_ref, q_ref[5])
     best = -1
     best_cost = math.inf
     for k in range(8):
@@ -372,20 +407,31 @@ class URModel:
         (pinocchio, ``LOCAL_WORLD_ALIGNED``; safe to call from several threads at once)."""
         return self._pinocchio().jacobian(np.asarray(q_rad, dtype=np.float64))
 
-    def ik(self, T_base_tool: FloatArray, q_ref_rad: FloatArray | None = None) -> FloatArray:
+    def ik(self, T_base_tool: FloatArray, q_ref_rad: FloatArray | None = None, *,
+           q6_hint_rad: float | None = None) -> FloatArray:
         """Every closed-form solution (n, 6), n ≤ 8, inside the joint limits, rad.
 
         Each joint is the 2π-equivalent nearest ``q_ref_rad`` (default: zeros) inside the limits. At the wrist
-        singularity (q5 = 0 or π) q6 is free and set to ``q_ref_rad[5]``. A non-finite or unreachable pose gives
-        an empty (0, 6) array.
+        singularity (sin q5 = 0: axes 4 and 6 aligned, only q4 ± q6 fixed by the pose) the branch is the family
+        member with q6 = ``q6_hint_rad`` (default ``q_ref_rad[5]``, or 0 without ``q_ref_rad``; ros-industrial's
+        ur_kinematics calls it ``q6_des``): pass the current q6 and the solutions contain the configuration that
+        produced the pose. Where branches meet (singular poses) rows repeat. A non-finite or unreachable pose gives
+        an empty (0, 6) array; so does a wrist-singular pose whose hinted member is out of reach.
         """
         ref = np.zeros(6) if q_ref_rad is None else np.asarray(q_ref_rad, dtype=np.float64)
-        sol, ok = _ik_limited_kernel(self._d, self._a, self._lo, self._hi,
-                                     np.asarray(T_base_tool, dtype=np.float64), ref)
+        T = np.asarray(T_base_tool, dtype=np.float64)
+        if q6_hint_rad is None:
+            sol, ok = _ik_limited_ref_kernel(self._d, self._a, self._lo, self._hi, T, ref)
+        else:
+            sol, ok = _ik_limited_kernel(self._d, self._a, self._lo, self._hi, T, ref, float(q6_hint_rad))
         return sol[ok]  # type: ignore[no-any-return]
 
     def ik_nearest(self, T_base_tool: FloatArray, q_ref_rad: FloatArray) -> FloatArray | None:
-        """The solution nearest ``q_ref_rad`` (least sum of squared joint differences) inside the limits, or None."""
+        """The solution nearest ``q_ref_rad`` (least sum of squared joint differences) inside the limits, or None.
+
+        At the wrist singularity q6 is ``q_ref_rad[5]`` (see :meth:`ik`), so seeded with the joints that produced
+        the pose it returns them (to 2π).
+        """
         q, ok = _ik_nearest_kernel(self._d, self._a, self._lo, self._hi,
                                    np.asarray(T_base_tool, dtype=np.float64), np.asarray(q_ref_rad, dtype=np.float64))
         return q if ok else None  # type: ignore[no-any-return]
@@ -495,5 +541,6 @@ def warm_up(*models: URModel) -> None:
     for model in models or (UR5,):
         T = model.fk(q)
         model.ik(T, q)
+        model.ik(T, q, q6_hint_rad=q[5])
         model.ik_nearest(T, q)
         manipulability_condition(model.jacobian(q))

@@ -5,8 +5,9 @@ servoJ's lookahead/gain law, :mod:`follow.servoj`) and then catches up — faste
 run ahead. Under that law a joint's speed peaks where its acceleration is zero, i.e. where
 ``q_target − q = lookahead · q̇``; for the TCP, at any peak of ``|J q̇|`` (J fixed over the short motion),
 ``q̇ᵀJᵀJ (q_target − q − lookahead·q̇) = 0`` and Cauchy–Schwarz give ``|J q̇| ≤ |J (q_target − q)| / lookahead``.
-So the arm can never outrun the cap while every target, when it reaches the law, is within ``lookahead · cap``
-(TCP) and ``lookahead · v_max`` (each joint) of where the arm then is.
+So the arm can never outrun the cap while every target, when it reaches the law and for the period it holds there,
+is within ``lookahead · cap`` (TCP) and ``lookahead · v_max`` (each joint) of where the arm is: the bound checked
+on arrival is ``(lookahead · (1 − margin) − period) · cap``, the arm moving at most ``cap · period`` during that period.
 
 :class:`LeadGuard` keeps that true for the command it is given: it predicts where the arm will be when this
 command reaches the law — the measured joints and speeds carried through the commands still in transit, with the
@@ -35,8 +36,8 @@ from follow.kinematics import URModel
 from follow.profile import RobotConfig, SafetyConfig
 from follow.servoj import DEFAULT_TRANSPORT_DELAY_S, servoj_advance, servoj_params, warm_up
 
-LEAD_MARGIN = 0.02  # the lead is kept within 98 % of the bound: discretisation and the prediction's error
-SOFT_FROM = 0.9  # lead, as a fraction of the bound, from which the command's speed caps scale down
+LEAD_MARGIN = 0.03  # the lead is kept within 97 % of the bound (less a period's motion): the prediction's error
+SOFT_FROM = 0.85  # lead, as a fraction of the bound, from which the command's speed caps scale down
 GOVERN_FROM = 0.98  # measured TCP speed, as a fraction of the cap, from which the bound shrinks
 MAX_TRANSPORT_S = 0.5  # longest transport delay the history covers, s
 
@@ -121,12 +122,14 @@ class LeadGuard:
 
     def _bounds(self, v_meas: float) -> tuple[float, FloatArray, bool]:
         """(TCP lead bound m, joint lead bounds (6,) rad, governed) for a measured TCP speed ``v_meas`` m/s."""
-        L = self.params.lookahead_s
-        bound_tcp = (1.0 - LEAD_MARGIN) * L * self.cap_m_s
+        # the lead is checked when a command reaches the law; over the period it then holds, the arm moves up to
+        # cap × period further: that much is kept in hand
+        horizon_s = max((1.0 - LEAD_MARGIN) * self.params.lookahead_s - self.dt_s, 0.1 * self.params.lookahead_s)
+        bound_tcp = horizon_s * self.cap_m_s
         governed = v_meas > GOVERN_FROM * self.cap_m_s
         if governed:
             bound_tcp *= GOVERN_FROM * self.cap_m_s / v_meas
-        return bound_tcp, (1.0 - LEAD_MARGIN) * L * self.v_max_rad_s, governed
+        return bound_tcp, horizon_s * self.v_max_rad_s, governed
 
     def _lead_ratio(self, q_c: FloatArray, q_p: FloatArray, bound_tcp: float, bound_joint: FloatArray) -> tuple[float, float]:
         """(the worst of lead / bound over the TCP and the joints, the TCP lead m) of command ``q_c``."""

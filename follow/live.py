@@ -508,14 +508,14 @@ class _Session:
                             + self.camera_dropped)
         s.stage_stats = stage_statistics(self.samples)
         s.safety_events = dict(self.safety_counts)
-        if result is not None:
-            s.cycles, s.missed_cycles = result.cycles, result.missed_cycles
-            s.loop_cpu_share = result.cpu_share
         if math.isfinite(self.arm_delay_s):
             s.arm_delay_ms = self.arm_delay_s * 1e3
             s.arm_delay_status = ("fixed by robot.arm_delay_s" if self.profile.robot.arm_delay_s is not None
                                   else "identified" if self.arm_delay_identified
                                   else f"not identified: nominal {s.arm_delay_ms:.0f} ms used")
+        if result is not None:
+            s.cycles, s.missed_cycles = result.cycles, result.missed_cycles
+            s.loop_cpu_share = result.cpu_share
             if result.error is not None:
                 s.error = result.error.one_line()
                 s.stopped_by = f"robot: {result.error.one_line()}"

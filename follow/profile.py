@@ -56,7 +56,7 @@ class CameraConfig:
     """
 
     type: Literal["synthetic", "mcap", "bag", "kinect2", "realsense"] = "synthetic"
-    scenario: Literal["thesis-xyz", "lissajous", "steps", "still"] = "thesis-xyz"
+    scenario: Literal["thesis-xyz", "lissajous", "steps", "still", "teleport"] = "thesis-xyz"
     duration_s: float | None = _f(None, gt=0.0, hi=3600.0, unit="s")
     fps_hz: float = _f(30.0, gt=0.0, hi=120.0, unit="Hz")
     seed: int = _f(0, 0, 2**31 - 1)

@@ -562,6 +562,8 @@ class SafetyEnvelope:
             return q_new, v_new
         self._event("arm_lead_limited", lambda: f"command {decision.lead_m * 1e3:.1f} mm ahead of the arm at most: "
                     "held back so the arm's catch-up stays under the caps", t_s, fired, now)
+        # held back toward the arm in one step: a deceleration toward where the arm will be, which the arm's own law
+        # smooths; the arm's motion, not this command's, is what must stay within the limits
         q_out = np.clip(decision.q_command_rad, self.q_lo_hard, self.q_hi_hard)
         return q_out, (q_out - self._q) / self.dt_s
 

@@ -11,6 +11,8 @@ position, so any ``duration_s`` is valid.
 - ``lissajous`` (30 s): 0.10 / 0.15 / 0.07 Hz on X / Y / Z, amplitudes 0.10 / 0.08 / 0.10 m.
 - ``steps`` (30 s): min-jerk steps between fixed offsets, each segment's duration sized to its length.
 - ``still`` (10 s): motionless; only the sensor noise changes between frames.
+- ``teleport`` (20 s): the fingertip jumps between fixed offsets 10–20 cm apart (held 2.5 s each), as when the
+  tracked tip is lost and found elsewhere: the robot must cross each jump without outrunning its TCP speed cap.
 
 All functions are pure and vectorised over time.
 """
@@ -108,6 +110,19 @@ def _steps() -> Callable[[FloatArray], FloatArray]:
     return _piecewise(segments)
 
 
+def _teleport() -> Callable[[FloatArray], FloatArray]:
+    jumps = np.array([(0.0, 0.0, 0.0), (0.12, 0.0, 0.0), (-0.05, 0.10, 0.0), (-0.05, -0.08, -0.10),
+                      (0.10, 0.05, 0.08), (0.0, -0.10, 0.05), (0.08, 0.08, -0.08), (0.0, 0.0, 0.0)])
+    hold_s = 2.5
+
+    def offset(t_s: FloatArray) -> FloatArray:
+        index = np.clip((np.asarray(t_s) // hold_s).astype(np.int64), 0, len(jumps) - 1)
+        out: FloatArray = jumps[index]
+        return out
+
+    return offset
+
+
 def _lissajous() -> Callable[[FloatArray], FloatArray]:
     freq_hz = np.array([0.10, 0.15, 0.07])
     amp_m = np.array([0.10, 0.08, 0.10])
@@ -155,6 +170,7 @@ SCENARIOS: dict[str, Scenario] = {
                            _thesis_xyz()),
     "lissajous": Scenario("lissajous", 30.0, "continuous 3-axis Lissajous curve", _lissajous()),
     "steps": Scenario("steps", 30.0, "min-jerk steps between fixed points with pauses", _steps()),
+    "teleport": Scenario("teleport", 20.0, "instant jumps of 10-20 cm between fixed points, 2.5 s apart", _teleport()),
     "still": Scenario("still", 10.0, "motionless fingertip (sensor noise only)", _still()),
 }
 

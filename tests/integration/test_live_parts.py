@@ -21,7 +21,7 @@ from follow.recording import index_mcap
 
 
 def test_paced_sim_runs_in_wall_time_and_reports_its_period() -> None:
-    robot = PacedSimRobot(RobotConfig(control_period_s=0.004))
+    robot = PacedSimRobot(RobotConfig(control_period_s=0.004, sim_plant="ideal", sim_latency_s=0.0))
     assert robot.state().extra["control_period_s"] == 0.004
     q0 = robot.state().q_rad
     t0 = time.perf_counter()

@@ -11,6 +11,11 @@ For a stream of joint commands sent every control period, starting at rest at ``
   ``|FK(q + Δq) − FK(q)| / dt`` checked here differs from it by at most the Taylor remainder
   ``½ R (Σ|Δq_i|)² / dt`` (R bounds every distance from a joint axis to the TCP), and the Jacobian of the previous
   cycle by ``R · Σ|Δq_prev| · Σ|Δq|``; both are added to the tolerance.
+
+A command the envelope *held back* toward a lagging arm it led too far (``arm_lead_limited``) is a step back toward
+where the arm is: its speed and acceleration as a command are not the arm's, and are not checked; its position
+promises are. For the arm itself — the measured joints, every control period — :func:`measured_violations`
+checks the promises that matter on a lagging arm: joint speed ≤ its limit and TCP speed ≤ the cap, within 2 %.
 """
 
 from __future__ import annotations
@@ -66,8 +71,36 @@ class Promises:
         return math.ceil(float(np.max(self.v_max_rad_s)) / (self.a_max_rad_s2 * self.dt_s)) + 1
 
 
-def violations(promises: Promises, q_rad: np.ndarray) -> list[str]:
-    """Every broken promise in the command stream ``q_rad`` (N, 6), which starts at rest at ``q_rad[0]``."""
+MEASURED_TOL = 1.02  # the arm's measured speeds may exceed a limit by at most 2 %
+
+
+def measured_violations(promises: Promises, q_measured_rad: np.ndarray) -> list[str]:
+    """Every broken promise in the arm's measured joints ``q_measured_rad`` (N, 6), one row per control period:
+    joint speed (chord per period) ≤ ``MEASURED_TOL`` × its limit, TCP chord speed ≤ ``MEASURED_TOL`` × the cap."""
+    p = promises
+    q = np.asarray(q_measured_rad, dtype=np.float64)
+    if q.shape[0] < 2:
+        return []
+    out: list[str] = []
+    v = np.diff(q, axis=0) / p.dt_s
+    over_v = np.abs(v) > p.v_max_rad_s * MEASURED_TOL
+    if over_v.any():
+        i, j = np.argwhere(over_v)[0]
+        out.append(f"arm joint {j + 1} measured speed {v[i, j]:.4f} rad/s > {MEASURED_TOL} × {p.v_max_rad_s[j]:.4f} "
+                   f"at period {i + 1}")
+    tcp = np.array([p.model.fk(qk)[:3, 3] for qk in q])
+    speed = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / p.dt_s
+    over = np.flatnonzero(speed > p.tcp_cap_m_s * MEASURED_TOL)
+    if over.size:
+        i = int(over[0])
+        out.append(f"arm TCP measured speed {speed[i]:.4f} m/s > {MEASURED_TOL} × cap {p.tcp_cap_m_s} at period {i + 1}")
+    return out
+
+
+def violations(promises: Promises, q_rad: np.ndarray, held_back: set[int] | frozenset[int] = frozenset()) -> list[str]:
+    """Every broken promise in the command stream ``q_rad`` (N, 6), which starts at rest at ``q_rad[0]``;
+    ``held_back``: indices of commands held back toward a lagging arm (their speed and acceleration, and the
+    acceleration of the command after them, are not checked)."""
     p = promises
     q = np.asarray(q_rad, dtype=np.float64)
     out: list[str] = []
@@ -80,12 +113,17 @@ def violations(promises: Promises, q_rad: np.ndarray) -> list[str]:
         out.append(f"joint limits broken at command {int(k[0])}: {q[k[0]].round(4).tolist()}")
     dq = np.diff(q, axis=0)
     v = dq / p.dt_s
-    over_v = np.abs(v) > p.v_max_rad_s * (1 + REL_TOL) + ABS_TOL
+    excused = np.zeros(len(v), dtype=bool)  # row i of v is the step into command i + 1
+    for k in held_back:
+        for i in (k - 1, k):
+            if 0 <= i < len(v):
+                excused[i] = True
+    over_v = (np.abs(v) > p.v_max_rad_s * (1 + REL_TOL) + ABS_TOL) & ~excused[:, None]
     if over_v.any():
         i, j = np.argwhere(over_v)[0]
         out.append(f"joint {j + 1} speed {v[i, j]:.6f} rad/s > {p.v_max_rad_s[j]:.6f} at command {i + 1}")
     a = _accel(p, v)
-    over_a = np.abs(a) > p.a_max_rad_s2 * (1 + REL_TOL) + ABS_TOL / p.dt_s
+    over_a = (np.abs(a) > p.a_max_rad_s2 * (1 + REL_TOL) + ABS_TOL / p.dt_s) & ~excused[:, None]
     if over_a.any():
         i, j = np.argwhere(over_a)[0]
         out.append(f"joint {j + 1} acceleration {a[i, j]:.4f} rad/s² > {p.a_max_rad_s2:.4f} at command {i + 1}")
@@ -97,7 +135,7 @@ def violations(promises: Promises, q_rad: np.ndarray) -> list[str]:
     step = np.abs(dq).sum(axis=1)
     step_prev = np.concatenate([[0.0], step[:-1]])
     tol = p.tcp_cap_m_s * REL_TOL + p.lever_m * (0.5 * step**2 + step * step_prev) / p.dt_s + ABS_TOL
-    over_tcp = np.flatnonzero(speed > p.tcp_cap_m_s + tol)
+    over_tcp = np.flatnonzero((speed > p.tcp_cap_m_s + tol) & ~excused)
     if over_tcp.size:
         i = int(over_tcp[0])
         out.append(f"TCP speed {speed[i]:.4f} m/s > cap {p.tcp_cap_m_s} (+{tol[i]:.4f}) at command {i + 1}")

@@ -29,7 +29,7 @@ from follow.perception import Detection
 from follow.profile import CameraConfig, Profile, profile_from_dict
 from follow.robots.sim import SimRobot
 from follow.safety import SafetyEnvelope
-from tests.reliability.envelope_check import Promises, first_moving_after, violations
+from tests.reliability.envelope_check import Promises, first_moving_after, measured_violations, violations
 from tests.reliability.fuzz import fuzz_settings
 
 INFO = CameraInfo.kinect2_sd()
@@ -208,6 +208,8 @@ class Session:
     last_target_t_s: float | None
     stale_s: float
     held: set[int]
+    held_back: set[int]
+    q_measured: np.ndarray
 
 
 class Driver:
@@ -224,6 +226,8 @@ class Driver:
         self.last_target_t_s: float | None = None
         self.frames = 0
         self.held: set[int] = set()  # commands at which the envelope held the arm at the workspace box
+        self.held_back: set[int] = set()  # commands held back toward the lagging arm (arm_lead_limited)
+        self.q_measured = [q0]
 
     @property
     def t_s(self) -> float:
@@ -231,12 +235,15 @@ class Driver:
 
     def cycle(self) -> None:
         state = self.robot.state()
-        holds = self.core.envelope.counts["workspace_hold"]
+        counts = self.core.envelope.counts
+        holds, pulls = counts["workspace_hold"], counts["arm_lead_limited"]
         result = self.core.on_cycle(state)
-        if self.core.envelope.counts["workspace_hold"] > holds:
+        if counts["workspace_hold"] > holds:
             self.held.add(len(self.q_sent))
+        if counts["arm_lead_limited"] > pulls:
+            self.held_back.add(len(self.q_sent))
         sent = self.robot.command(result.q_command_rad)
-        self.robot.wait_cycle()
+        self.q_measured.append(self.robot.wait_cycle().q_rad)
         self.q_sent.append(sent)
         self.t_sent.append(state.t_s)
 
@@ -264,7 +271,7 @@ class Driver:
                     event(f"envelope: {kind}")
             event(f"planner: {self.profile.planner.type}")
         return Session(p, np.array(self.q_sent), np.array(self.t_sent), self.last_target_t_s,
-                       self.profile.safety.stale_target_s, self.held)
+                       self.profile.safety.stale_target_s, self.held, self.held_back, np.array(self.q_measured))
 
 
 def assert_safe(session: Session) -> None:
@@ -273,8 +280,10 @@ def assert_safe(session: Session) -> None:
     Nothing is excused: a hold at the workspace box above the acceleration limit is a violation (the envelope brakes
     before the box faces; see ``test_the_box_is_kept_within_the_acceleration_limit``).
     """
-    bad = violations(session.promises, session.q_sent)
+    bad = violations(session.promises, session.q_sent, session.held_back)
     assert not bad, (bad, f"workspace holds at commands {sorted(session.held)}" if session.held else "")
+    bad_arm = measured_violations(session.promises, session.q_measured)
+    assert not bad_arm, bad_arm
     p = session.promises
     start = session.last_target_t_s if session.last_target_t_s is not None else -math.inf
     deadline = start + session.stale_s + (p.stop_cycles + 1) * p.dt_s

@@ -61,7 +61,7 @@ def _run(latency_s: float, lookahead_s: float, gain: float, goals_m: list[tuple[
 offsets = st.tuples(*(st.floats(-0.15, 0.15) for _ in range(3)))
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(transport_s=st.floats(0.0, 0.1), lookahead_s=st.floats(0.03, 0.2), gain=st.floats(100.0, 2000.0),
        goals=st.lists(offsets, min_size=2, max_size=4), hold_s=st.floats(0.05, 0.6))
 def test_measured_tcp_speed_never_exceeds_the_cap(transport_s: float, lookahead_s: float, gain: float,

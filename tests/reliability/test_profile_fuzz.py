@@ -278,7 +278,8 @@ def test_damaged_files_are_a_config_error_or_valid(name: str, cut: float, flips:
 
 # ---------------------------------------------------------------- every numeric key at its limits
 NUMERIC = [k for k in KEYS if _base(k.tp) in (int, float)]
-CROSS_CHECKED = {"perception.crop.min_depth_m", "perception.crop.max_depth_m", "safety.singularity_slow_from",
+CROSS_CHECKED = {"robot.sim_latency_s", "robot.servoj_lookahead_s",
+                 "perception.crop.min_depth_m", "perception.crop.max_depth_m", "safety.singularity_slow_from",
                  "safety.singularity_halt_at"}
 
 

@@ -13,6 +13,7 @@ from follow.kinematics import (
     MODELS,
     UR5,
     UR10e,
+    URModel,
     base_to_ros_base_link,
     manipulability_condition,
     model_by_name,
@@ -72,6 +73,146 @@ def test_ik_wrist_singularity_keeps_q6() -> None:
     assert near is not None
     assert near[5] == pytest.approx(0.9)
     assert np.max(np.abs(near - q)) < 1e-6
+
+
+def _wrapped(dq: np.ndarray) -> np.ndarray:
+    """Joint differences into [−π, π) (rad)."""
+    return np.mod(dq + math.pi, 2 * math.pi) - math.pi
+
+
+def _pose_error(T: np.ndarray, T_ref: np.ndarray) -> tuple[float, float]:
+    """Position error (m) and rotation angle (rad) between two poses; the angle from the skew part of R_refᵀ R
+    (exact for small angles, where acos of the trace is not)."""
+    R = T_ref[:3, :3].T @ T[:3, :3]
+    w = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    angle = math.atan2(float(np.linalg.norm(w)), 0.5 * (float(np.trace(R)) - 1.0))
+    return float(np.linalg.norm(T[:3, 3] - T_ref[:3, 3])), angle
+
+
+def _singular_q(model: URModel, rng: np.random.Generator, q5: float | None, q3: float | None,
+                shoulder: bool) -> np.ndarray:
+    """Random joints (rad) on the chosen singular families: q5 (0 or π: wrist), q3 (0: elbow straight, π: folded)
+    and, with ``shoulder``, the wrist point o5 in the plane of axes 1 and 2 (its horizontal distance from the base
+    axis equal to d4: a2·c2 + a3·c23 + d5·s234 = 0, solved for q2). A free q3 or q5 stays 1e-3 rad away from its
+    singular values, and o5 without ``shoulder`` 1 mm away from that plane: near two singularities at once the
+    joints are only defined to √(ε/δ) (a q5 7e-5 from π with a straight elbow leaves q3 at 2e-6), and near a third
+    the wrist's hinted member can give way to another one (which still reproduces the pose);
+    :func:`test_ik_near_the_wrist_singularity` covers being near one."""
+    a2, a3, d5 = model.a_m[1], model.a_m[2], model.d_m[4]
+    while True:
+        q = rng.uniform(-math.pi, math.pi, 6)
+        if min(abs(math.sin(q[2])), abs(math.sin(q[4]))) < 1e-3:
+            continue
+        if q5 is not None:
+            q[4] = q5
+        if q3 is not None:
+            q[2] = q3
+        if not shoulder:
+            radial = a2 * math.cos(q[1]) + a3 * math.cos(q[1] + q[2]) + d5 * math.sin(q[1] + q[2] + q[3])
+            if abs(radial) < 1e-3:  # o5 this near the plane of axes 1 and 2 is near the shoulder singularity
+                continue
+            return q
+        q234 = rng.uniform(-math.pi, math.pi)
+        # (a2 + a3·c3)·c2 − a3·s3·s2 = −d5·s234
+        A, B, k = a2 + a3 * math.cos(q[2]), -a3 * math.sin(q[2]), -d5 * math.sin(q234)
+        if abs(k) > math.hypot(A, B):
+            continue
+        q[1] = math.atan2(B, A) + rng.choice([-1.0, 1.0]) * math.acos(k / math.hypot(A, B))
+        q[3] = q234 - q[1] - q[2]
+        q[:4] = _wrapped(q[:4])
+        return q
+
+
+_FAMILIES = [(q5, q3, shoulder) for q5 in (None, 0.0, math.pi) for q3 in (None, 0.0, math.pi)
+             for shoulder in (False, True)]
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+@pytest.mark.parametrize(("q5", "q3", "shoulder"), _FAMILIES)
+def test_ik_on_every_singular_family(name: str, q5: float | None, q3: float | None, shoulder: bool) -> None:
+    model = MODELS[name]
+    rng = np.random.default_rng(100 * list(MODELS).index(name) + _FAMILIES.index((q5, q3, shoulder)))
+    for _ in range(40):
+        q = _singular_q(model, rng, q5, q3, shoulder)
+        T = model.fk(q)
+        if shoulder:
+            o5 = T[:3, 3] - model.d_m[5] * T[:3, 2]
+            assert math.hypot(o5[0], o5[1]) == pytest.approx(model.d_m[3], rel=1e-12)
+        sols = model.ik(T, q6_hint_rad=float(q[5]))
+        assert len(sols) >= 1, q
+        for s in sols:  # every solution reproduces the pose, not only some
+            dp, dr = _pose_error(model.fk(s), T)
+            assert dp < 1e-9 and dr < 1e-9, (q, s, dp, dr)
+        # one of them is q itself (to 2π). At a straight or folded elbow q3 is √ of cos q3's roundoff (the pose only
+        # moves by that roundoff): 3e-8 rad for cos q3 = 1 − 1e-15, up to 1.1e-6 rad seen over 36,000 draws when
+        # q6's own ε/|sin q5| adds to it
+        assert np.min(np.max(np.abs(_wrapped(sols - q)), axis=1)) < 1e-5, (q, sols)
+        near = model.ik_nearest(T, q)
+        assert near is not None, q
+        assert np.max(np.abs(_wrapped(near - q))) < 1e-5, (q, near)
+        # the default hint (0) gives the q6 = 0 member of a wrist-singular family, which reproduces the pose too
+        # (the singularity is a branch's: the other shoulder branch of a q5 = 0 pose is not singular)
+        for s in model.ik(T):
+            dp, dr = _pose_error(model.fk(s), T)
+            assert dp < 1e-9 and dr < 1e-9, (q, s, dp, dr)
+            if abs(math.sin(s[4])) < 1e-10:
+                assert abs(_wrapped(s[5:])[0]) < 1e-12
+
+
+@pytest.mark.parametrize("q5_0", [0.0, math.pi])
+@pytest.mark.parametrize("offset", [1e-3, 1e-5, 1e-7, 1e-9, 1e-11, 1e-13, -1e-8])
+def test_ik_near_the_wrist_singularity(q5_0: float, offset: float) -> None:
+    # close to q5 = 0 or π but not on it: acos(cos q5) used to lose half the digits here (pose errors to 1e-10)
+    rng = np.random.default_rng(int(-math.log10(abs(offset))))
+    for name, model in MODELS.items():
+        for _ in range(20):
+            q = _singular_q(model, rng, q5_0 + offset, None, False)
+            while abs(math.sin(q[2])) < 0.1:  # a near-straight elbow would multiply q6's roundoff once more
+                q = _singular_q(model, rng, q5_0 + offset, None, False)
+            T = model.fk(q)
+            sols = model.ik(T, q6_hint_rad=float(q[5]))
+            assert len(sols) >= 1, (name, q)
+            for s in sols:
+                dp, dr = _pose_error(model.fk(s), T)
+                assert dp < 1e-9 and dr < 1e-9, (name, q, s, dp, dr)
+            near = model.ik_nearest(T, q)
+            assert near is not None
+            # below |sin q5| = 1e-10 q6 is the hint (q's own here); above it q6 carries ε/|sin q5| of roundoff, and
+            # q2…q4 a few times that (they keep the pose: it hardly depends on q6 there)
+            tol = 1e-6 if abs(offset) < 1e-10 else max(1e-6, 1e-14 / abs(offset))
+            assert np.max(np.abs(near - q)) < tol, (name, q, near)
+
+
+def test_ik_at_the_upright_tutorial_pose() -> None:
+    # arm straight up: wrist (q5 = 0), elbow (q3 = 0) and shoulder singular at once
+    q = np.radians([0.0, -90.0, 0.0, -90.0, 0.0, 0.0])
+    T = UR5.fk(q)
+    sols = UR5.ik(T)
+    assert len(sols) >= 1
+    assert np.min(np.max(np.abs(_wrapped(sols - q)), axis=1)) < 1e-6
+    near = UR5.ik_nearest(T, q)
+    assert near is not None and np.max(np.abs(near - q)) < 1e-6
+    q[5] = 0.7  # another q6: the hint (or ik_nearest's seed) picks it
+    T = UR5.fk(q)
+    assert np.min(np.max(np.abs(_wrapped(UR5.ik(T, q6_hint_rad=0.7) - q)), axis=1)) < 1e-6
+    near = UR5.ik_nearest(T, q)
+    assert near is not None and np.max(np.abs(near - q)) < 1e-6
+
+
+def test_ik_wrist_family_follows_the_hint() -> None:
+    q = np.array([0.3, -1.2, 1.4, -0.7, 0.0, 0.9])
+    T = UR5.fk(q)
+    for hint in (-2.0, 0.0, 0.4, 3.0):
+        sols = UR5.ik(T, q6_hint_rad=hint)
+        assert len(sols) >= 1
+        assert any(abs(_wrapped(s[5:] - hint)[0]) < 1e-12 for s in sols)
+        for s in sols:
+            if abs(math.sin(s[4])) < 1e-10:
+                assert abs(_wrapped(s[5:] - hint)[0]) < 1e-12
+            dp, dr = _pose_error(UR5.fk(s), T)
+            assert dp < 1e-9 and dr < 1e-9
+    # without a hint, q_ref's q6 is it
+    assert any(abs(s[5] - 0.25) < 1e-12 for s in UR5.ik(T, np.full(6, 0.25)))
 
 
 def test_ik_respects_joint_limits_and_2pi_equivalents() -> None:

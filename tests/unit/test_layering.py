@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[2]
 LAYERS: dict[str, int] = {
     "follow.errors": 0, "follow.frames": 0, "follow.profile": 0,
     "follow.perception": 1, "follow.kinematics": 1, "follow.mapping": 1, "follow.safety": 1, "follow.evaluate": 1,
-    "follow.smoothing": 1, "follow.depth_codecs": 1, "follow.servoj": 1, "follow.latency": 1,
+    "follow.smoothing": 1, "follow.depth_codecs": 1, "follow.servoj": 1, "follow.latency": 1, "follow.lead_guard": 1,
     "follow.planning": 2,
     "follow.cameras": 3, "follow.robots": 3, "follow.recording": 3, "follow.rosmsg": 3, "follow.trajectories": 3,
     "follow.runlog": 3, "follow.pcd": 3, "follow.importers": 3, "follow.plots": 3, "follow.reference_robot": 3,

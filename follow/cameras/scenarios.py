@@ -11,7 +11,7 @@ position, so any ``duration_s`` is valid.
 - ``lissajous`` (30 s): 0.10 / 0.15 / 0.07 Hz on X / Y / Z, amplitudes 0.10 / 0.08 / 0.10 m.
 - ``steps`` (30 s): min-jerk steps between fixed offsets, each segment's duration sized to its length.
 - ``still`` (10 s): motionless; only the sensor noise changes between frames.
-- ``teleport`` (20 s): the fingertip jumps between fixed offsets 10–20 cm apart (held 2.5 s each), as when the
+- ``teleport`` (20 s): the fingertip jumps between fixed offsets 12–27 cm apart (held 2.5 s each), as when the
   tracked tip is lost and found elsewhere: the robot must cross each jump without outrunning its TCP speed cap.
 
 All functions are pure and vectorised over time.
@@ -170,7 +170,7 @@ SCENARIOS: dict[str, Scenario] = {
                            _thesis_xyz()),
     "lissajous": Scenario("lissajous", 30.0, "continuous 3-axis Lissajous curve", _lissajous()),
     "steps": Scenario("steps", 30.0, "min-jerk steps between fixed points with pauses", _steps()),
-    "teleport": Scenario("teleport", 20.0, "instant jumps of 10-20 cm between fixed points, 2.5 s apart", _teleport()),
+    "teleport": Scenario("teleport", 20.0, "instant jumps of 12-27 cm between fixed points, 2.5 s apart", _teleport()),
     "still": Scenario("still", 10.0, "motionless fingertip (sensor noise only)", _still()),
 }
 

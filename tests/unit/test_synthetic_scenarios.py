@@ -1,4 +1,5 @@
-"""Scripted fingertip motions: smooth, slow enough for the robot, inside the crop and the image, as described."""
+"""Scripted fingertip motions: smooth, slow enough for the robot, inside the crop and the image, as described; and
+the one deliberately not smooth (``teleport``) jumps as described."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from follow.errors import ConfigError
 from follow.frames import CameraInfo, project
 
 DT_S = 1.0 / 240.0
+SMOOTH = [name for name in SCENARIOS if name != "teleport"]  # teleport jumps on purpose (the robot must not)
 
 
 def _sampled(name: str, extra_s: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
@@ -21,18 +23,28 @@ def _speed_m_s(p: np.ndarray) -> np.ndarray:
     return np.asarray(np.linalg.norm(np.diff(p, axis=0), axis=1) / DT_S)
 
 
-@pytest.mark.parametrize("name", list(SCENARIOS))
+@pytest.mark.parametrize("name", SMOOTH)
 def test_speed_stays_under_the_tcp_cap(name: str) -> None:
     _, p = _sampled(name)
     assert _speed_m_s(p).max() < 0.25 * 0.7
 
 
-@pytest.mark.parametrize("name", list(SCENARIOS))
+@pytest.mark.parametrize("name", SMOOTH)
 def test_smooth_no_jumps_in_velocity(name: str) -> None:
     _, p = _sampled(name)
     v = np.diff(p, axis=0) / DT_S
     accel_m_s2 = np.linalg.norm(np.diff(v, axis=0), axis=1) / DT_S
     assert accel_m_s2.max() < 0.5
+
+
+def test_teleport_jumps_12_to_27_cm_and_holds_still_between() -> None:
+    t, p = _sampled("teleport", extra_s=0.0)
+    step = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    jumps = np.flatnonzero(step > 0)
+    assert len(jumps) == 7  # eight held positions, the last one home
+    assert np.all((step[jumps] > 0.11) & (step[jumps] < 0.28)), step[jumps]
+    assert np.allclose(np.diff(t[jumps + 1]), 2.5, atol=2 * DT_S)  # held 2.5 s each
+    assert np.allclose(p[-1], TIP_HOME_M)
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))

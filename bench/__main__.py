@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-MODULES = ("synthetic", "perception", "planning", "engine", "thesis", "recording", "control_loop", "soak", "live")
+MODULES = ("synthetic", "perception", "planning", "engine", "thesis", "recording", "control_loop", "soak", "live", "sweep")
 
 
 def main(argv: list[str]) -> int:

@@ -8,12 +8,14 @@ cropped and whole clouds when it is on PATH.
 
 from __future__ import annotations
 
+import itertools
+import math
 import os
 import shutil
 import subprocess
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +23,20 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from follow.cameras.kinect_noise import apply_kinect_noise
+from follow.cameras.scene import (
+    FINGER_AXIS,
+    FINGER_LENGTH_M,
+    FINGER_RADIUS_M,
+    Capsule,
+    _composite,
+    _frame,
+    moving_primitives,
+    rays,
+    static_depth_m,
+)
 from follow.cameras.synthetic import render_frame
-from follow.frames import DepthFrame, depth_to_points
+from follow.frames import CameraInfo, DepthFrame, FloatArray, depth_to_points
 from follow.perception import make_pipeline
 from follow.perception.cloud import crop_depth, raw_nearest
 from follow.perception.outliers import sor_threshold, statistical_outlier_mask
@@ -197,6 +211,142 @@ def _fmt(values: list[float] | None) -> str:
     return f"{np.median(values):.2f} / {np.percentile(values, 95):.2f}"
 
 
+
+# ---------------------------------------------------------------- fingertip hops (perception.tracking)
+# Two sequences through the robust profile, tracking off and on:
+# - SR305 hands (../shared/data/sr305_hands, 19 real frames of an open hand 0.47-0.61 m away, 20 camera frames
+#   apart): each real frame played HOP_REPEATS times with fresh sensor noise (independent depth noise 1 mm at 0.5 m
+#   growing with z^2, 2 % dropout), a still hand over one second; jumps counted within each real frame's replays.
+# - a synthetic open hand: the scene's person with the index finger and three more extended fingers 35-68 mm
+#   beside it, tips within 1 mm of its range, Kinect v2 noise, the hand 0.55-0.65 m away moving slowly.
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "sr305_hands"
+SR305 = CameraInfo(640, 480, 476.007, 476.007, 313.683, 242.755, frame_id="sr305_depth_optical")
+SR305_UNIT_M = 0.000125
+SR305_CROP = ["perception.crop.min_depth_m=0.2", "perception.crop.max_depth_m=1.5"]
+HOP_REPEATS = 30
+HOP_M = 0.06
+#: the extra fingers of the synthetic open hand: sideways offset from the index finger (m), tip set back (m)
+EXTRA_FINGERS = ((0.035, 0.0005), (0.068, 0.001), (-0.05, 0.0))
+
+
+def sr305_frames() -> list[Path]:
+    """The SR305 frames, in sequence order (empty when ../shared/data is absent)."""
+    if not DATA.is_dir():
+        return []
+    return sorted(DATA.glob("*/*.png"), key=lambda p: (p.parent.name, int(p.stem)))
+
+
+def load_sr305(path: Path) -> np.ndarray:
+    """One SR305 depth frame (480×640 uint16, 0.125 mm units)."""
+    from PIL import Image
+
+    with Image.open(path) as image:
+        return np.asarray(image).astype(np.uint16)
+
+
+def noisy_sr305(depth: np.ndarray, rng: np.random.Generator, stamp_s: float) -> DepthFrame:
+    """``depth`` with fresh independent noise: σ = 1 mm · (z / 0.5 m)², 2 % of the valid pixels dropped."""
+    z = depth.astype(np.float64) * SR305_UNIT_M
+    valid = depth > 0
+    z = z + rng.normal(size=z.shape) * 0.001 * (z / 0.5) ** 2
+    raw = np.where(valid & (rng.random(z.shape) >= 0.02), np.rint(z / SR305_UNIT_M), 0)
+    return DepthFrame(stamp_s, np.clip(raw, 0, 65534).astype(np.uint16), SR305_UNIT_M, SR305)
+
+
+def open_hand_tip(t_s: float) -> FloatArray:
+    """The index fingertip of the synthetic open hand at ``t_s`` (m): a slow loop 0.55–0.65 m from the camera."""
+    w = 2 * math.pi / 20.0
+    return np.array([0.05 * math.sin(w * t_s), 0.02 + 0.03 * math.sin(2 * w * t_s), 0.60 + 0.05 * math.cos(w * t_s)])
+
+
+def open_hand_depth_m(tip_m: FloatArray, info: CameraInfo) -> np.ndarray:
+    """Clean depth (m) of the synthetic scene with an open hand: the index finger and ``EXTRA_FINGERS``."""
+    fwd = np.array(FINGER_AXIS)
+    side, _, _ = _frame(fwd)
+    prims = list(moving_primitives(tip_m))
+    for offset_m, back_m in EXTRA_FINGERS:
+        tip = np.asarray(tip_m) + offset_m * side - back_m * fwd
+        end = tip - FINGER_RADIUS_M * fwd
+        knuckle = end - FINGER_LENGTH_M * fwd
+        prims.append(Capsule(tuple(knuckle), tuple(end), FINGER_RADIUS_M))
+    depth = static_depth_m(info).copy()
+    _composite(depth, prims, info, True)
+    return depth
+
+
+def open_hand_frames(n: int = 300, fps_hz: float = 30.0, seed: int = 5) -> Iterator[DepthFrame]:
+    """``n`` noisy Kinect v2 frames of the open hand (uint16 mm)."""
+    info = CameraInfo.kinect2_sd()
+    sx, sy = rays(info)
+    for k in range(n):
+        t = k / fps_hz
+        tip = open_hand_tip(t)
+        rng = np.random.default_rng(np.random.SeedSequence([seed, k]))
+        depth_m, _ = apply_kinect_noise(open_hand_depth_m(tip, info), sx, sy, tip, rng)
+        yield DepthFrame(t, np.rint(depth_m * 1000.0).astype(np.uint16), 0.001, info, true_tip_m=tip, index=k)
+
+
+def jumps_mm(points: list[FloatArray | None]) -> np.ndarray:
+    """Frame-to-frame target jumps (mm) between consecutive frames that both have a target."""
+    out = [float(np.linalg.norm(b - a)) * 1e3 for a, b in itertools.pairwise(points)
+           if a is not None and b is not None]
+    return np.array(out)
+
+
+def summary(j_mm: np.ndarray) -> dict[str, float]:
+    """Median / p95 jump (mm), jumps above ``HOP_M``, and how many jumps were measured."""
+    if len(j_mm) == 0:
+        return {"median_mm": math.nan, "p95_mm": math.nan, "hops": 0, "n": 0}
+    return {"median_mm": float(np.median(j_mm)), "p95_mm": float(np.percentile(j_mm, 95)),
+            "hops": int(np.count_nonzero(j_mm > HOP_M * 1e3)), "n": len(j_mm)}
+
+
+def sr305_jumps(tracking: bool, overrides: list[str] | None = None, repeats: int = HOP_REPEATS) -> np.ndarray:
+    """Jumps (mm) over the noisy SR305 replays (see the module), tracking on or off."""
+    sets = [*SR305_CROP, f"perception.tracking.enabled={str(tracking).lower()}", *(overrides or [])]
+    pipe = make_pipeline(load_profile("robust", sets).perception, SR305)
+    rng = np.random.default_rng(16)
+    out = []
+    for path in sr305_frames():
+        depth = load_sr305(path)
+        pipe.reset()
+        pts = [pipe.process(noisy_sr305(depth, rng, k / 30.0)).point_m for k in range(repeats)]
+        out.append(jumps_mm(pts))
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def open_hand_run(tracking: bool, overrides: list[str] | None = None, n: int = 300) -> tuple[np.ndarray, np.ndarray]:
+    """Jumps (mm) and per-frame error to the index fingertip (mm) over the synthetic open hand."""
+    sets = [f"perception.tracking.enabled={str(tracking).lower()}", *(overrides or [])]
+    info = CameraInfo.kinect2_sd()
+    pipe = make_pipeline(load_profile("robust", sets).perception, info)
+    pts, err = [], []
+    for frame in open_hand_frames(n):
+        p = pipe.process(frame).point_m
+        pts.append(p)
+        assert frame.true_tip_m is not None
+        err.append(float(np.linalg.norm(p - frame.true_tip_m)) * 1e3 if p is not None else math.nan)
+    return jumps_mm(pts), np.array(err)
+
+
+
+def hops_table(console: Console) -> None:
+    """Print the fingertip hop table (tracking off / on)."""
+    table = Table(title=f"Target jumps frame to frame (robust profile), hops = jumps > {HOP_M * 1e3:.0f} mm")
+    for col in ("sequence", "tracking", "jumps", "median mm", "p95 mm", "> 20 mm", "hops"):
+        table.add_column(col, justify="right")
+    for tracking in (False, True):
+        rows = []
+        if sr305_frames():
+            rows.append((f"SR305 hands, each ×{HOP_REPEATS} noisy", sr305_jumps(tracking)))
+        rows.append(("synthetic open hand (4 fingers)", open_hand_run(tracking)[0]))
+        for name, j in rows:
+            s = summary(j)
+            table.add_row(name, "on" if tracking else "off", str(s["n"]), f"{s['median_mm']:.1f}",
+                          f"{s['p95_mm']:.1f}", str(int(np.count_nonzero(j > 20.0))), str(s["hops"]))
+    console.print(table)
+
 def main() -> None:
     """Run every chain on the same frames and print the tables."""
     _one_core()
@@ -254,6 +404,7 @@ def main() -> None:
         vg_sor_total = float(np.median(results["exact VG+SOR (vg_sor profile)"][0]["total"]))
         ratios.add_row("fast robust fingertip vs vg_sor profile (whole chain)", f"{vg_sor_total / fast_total:.0f}")
         console.print(ratios)
+    hops_table(console)
 
 
 if __name__ == "__main__":

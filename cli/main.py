@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from cli import import_cmds, live_cmds, perception_cmds
+from cli import import_cmds, live_cmds, perception_cmds, sweep_cmds
 from cli.options import ForceOpt, JsonOpt, ProfileOpt, SetOpt, resolve_profile
 from cli.render import (
     arm_delay_warning,
@@ -278,6 +278,7 @@ def profiles_check(path: Annotated[Path, typer.Argument(help="A profile YAML fil
 # commands that live in their own modules, registered explicitly
 for _module in (perception_cmds, live_cmds, import_cmds):
     _module.register(app)
+sweep_cmds.register(app)
 
 
 def main() -> None:

@@ -94,7 +94,8 @@ class EngineCore:
         a latency figure; leaves the session state untouched."""
         from follow.kinematics import warm_up
 
-        self.pipeline.process(frame)  # stateless: the session is not affected
+        self.pipeline.process(frame)
+        self.pipeline.reset()  # the tip tracker forgets the warm-up frame: the session starts from nothing
         warm_up()
         self.model.ik(self.T_start)
 
@@ -202,7 +203,7 @@ def describe_arm_delay(envelope: SafetyEnvelope) -> tuple[float, str]:
     if envelope.robot.arm_delay_s is not None:
         return delay_ms, "fixed by robot.arm_delay_s"
     est = envelope.delay_estimator
-    if est.delay_s is not None:
+    if envelope.identified_delay_s is not None:
         return delay_ms, f"identified (correlation {est.correlation:.2f})"
     return delay_ms, f"not identified ({est.status}): nominal {delay_ms:.0f} ms used"
 
@@ -281,6 +282,10 @@ def replay(profile: Profile, recording: str | Path, output: str | Path, *, force
                 run.target(frame.stamp_s, det.point_m)
             if det.raw_nearest_m is not None:
                 run.raw_nearest(frame.stamp_s, det.raw_nearest_m)
+            if det.candidates_m is not None:
+                run.candidates(frame.stamp_s, det.candidates_m)
+            if det.tracking is not None:
+                run.tracking(frame.stamp_s, det.tracking)
             if result.goal.published and result.goal.T_base_goal is not None:
                 run.goal(frame.stamp_s, result.goal.T_base_goal)
             run.timing(frame.stamp_s, stage_ms, det.stage_points, arm_delay_s=core.arm_delay_s)

@@ -32,7 +32,7 @@ import numba
 import numpy as np
 
 from follow.frames import FloatArray
-from follow.kinematics import URModel
+from follow.kinematics import URModel, _jacobian_kernel
 from follow.profile import RobotConfig, SafetyConfig
 from follow.servoj import DEFAULT_TRANSPORT_DELAY_S, servoj_advance, servoj_params, warm_up
 
@@ -75,6 +75,71 @@ def _predict(q_m: FloatArray, qd_m: FloatArray, history: FloatArray, head: int, 
     return q
 
 
+@numba.njit(cache=True)
+def _linear_speed(J: FloatArray, v: FloatArray) -> float:  # pragma: no cover
+    """|J[:3] · v| (m/s for joint speeds v, m for joint offsets)."""
+    total = 0.0
+    for i in range(3):
+        acc = 0.0
+        for k in range(v.shape[0]):
+            acc += J[i, k] * v[k]
+        total += acc * acc
+    return math.sqrt(total)
+
+
+@numba.njit(cache=True)
+def _ratio(q_c: FloatArray, q_p: FloatArray, J_p: FloatArray, bound_tcp: float,
+           bound_joint: FloatArray) -> tuple[float, float]:  # pragma: no cover
+    """(worst of lead / bound over the TCP and the joints, the TCP lead m) of command ``q_c`` over ``q_p``."""
+    e = q_c - q_p
+    lead = _linear_speed(J_p, e)
+    worst = lead / bound_tcp
+    for k in range(e.shape[0]):
+        worst = max(worst, abs(e[k]) / bound_joint[k])
+    return worst, lead
+
+
+@numba.njit(cache=True)
+def _assess(q_c: FloatArray, q_m: FloatArray, qd_m: FloatArray, history: FloatArray, dh: FloatArray,
+            v_max: FloatArray, p: FloatArray) -> tuple[float, FloatArray, FloatArray, float, float, bool]:  # pragma: no cover
+    """One cycle of :meth:`LeadGuard.speed_scale` in compiled code: (speed scale, predicted arm q_p, Jacobian at
+    q_p, measured TCP speed m/s, TCP lead bound m, governed). ``dh`` rows d, a, alpha; ``p`` packs (gain, lookahead
+    s, substep s, substeps, speed limit, accel limit, horizon s, cap m/s, govern-from, soft-from, ring head, commands
+    in transit) — few arguments, because each one costs the call ≈ 1 µs of type dispatch."""
+    gain, lookahead_s, h_s, n_sub, vmax, amax = p[0], p[1], p[2], int(p[3]), p[4], p[5]
+    horizon_s, cap, govern_from, soft_from, head, n_transit = p[6], p[7], p[8], p[9], int(p[10]), int(p[11])
+    v_meas = _linear_speed(_jacobian_kernel(dh[0], dh[1], dh[2], q_m), qd_m)
+    bound_tcp = horizon_s * cap
+    governed = v_meas > govern_from * cap
+    if governed:
+        bound_tcp *= govern_from * cap / v_meas
+    q_p = _predict(q_m, qd_m, history, head, n_transit, gain, lookahead_s, h_s, n_sub, vmax, amax)
+    J_p = _jacobian_kernel(dh[0], dh[1], dh[2], q_p)
+    ratio, _ = _ratio(q_c, q_p, J_p, bound_tcp, horizon_s * v_max)
+    scale = 1.0 if ratio <= soft_from else max(0.0, (1.0 - ratio) / (1.0 - soft_from))
+    return scale, q_p, J_p, v_meas, bound_tcp, governed
+
+
+@dataclass
+class LeadAssessment:
+    """The guard's view of the current command (see :meth:`LeadGuard.speed_scale`).
+
+    Attributes:
+        scale: factor in [0, 1] for the envelope's speed caps.
+        q_predicted_rad: where the arm will be when the next command reaches the law (6,), rad.
+        measured_tcp_speed_m_s: the arm's measured TCP speed, m/s.
+        bound_tcp_m: the TCP lead bound this cycle, m.
+        governed: the bound was lowered because the measured speed is near the cap.
+    """
+
+    scale: float
+    q_predicted_rad: FloatArray
+    jacobian_predicted: FloatArray
+    measured_tcp_speed_m_s: float
+    bound_tcp_m: float
+    governed: bool
+
+
 class LeadGuard:
     """Bounds the command's lead over the arm (see the module docstring).
 
@@ -97,7 +162,13 @@ class LeadGuard:
         self._history = np.zeros((size, 6))
         self._head = 0
         self.transport_s = DEFAULT_TRANSPORT_DELAY_S
-        self.predicted_arm_rad(np.zeros(6), np.zeros(6))  # compile the predictor now, not in a control cycle
+        p = self.params
+        self._dh = np.array([model._d, model._a, model._alpha], dtype=np.float64)
+        self._packed = np.array([p.gain, p.lookahead_s, self.h_s, self.n_sub, p.max_speed_rad_s, p.max_accel_rad_s2,
+                                 self.horizon_s, self.cap_m_s, GOVERN_FROM, SOFT_FROM, 0.0, 0.0])
+        self._joint_bound = self.horizon_s * self.v_max_rad_s
+        # compile the kernels now (or load them from numba's cache), not in a control cycle
+        self.limit(np.zeros(6), self.speed_scale(np.zeros(6), np.zeros(6), np.zeros(6)))
 
     def reset(self, q_rad: FloatArray) -> None:
         """Forget the commands in transit; the arm at rest at ``q_rad`` (6,), rad."""
@@ -120,47 +191,32 @@ class LeadGuard:
                         self._history, self._head, self.transit_cycles, p.gain, p.lookahead_s, self.h_s, self.n_sub,
                         p.max_speed_rad_s, p.max_accel_rad_s2)
 
-    def _bounds(self, v_meas: float) -> tuple[float, FloatArray, bool]:
-        """(TCP lead bound m, joint lead bounds (6,) rad, governed) for a measured TCP speed ``v_meas`` m/s."""
-        # the lead is checked when a command reaches the law; over the period it then holds, the arm moves up to
-        # cap × period further: that much is kept in hand
-        horizon_s = max((1.0 - LEAD_MARGIN) * self.params.lookahead_s - self.dt_s, 0.1 * self.params.lookahead_s)
-        bound_tcp = horizon_s * self.cap_m_s
-        governed = v_meas > GOVERN_FROM * self.cap_m_s
-        if governed:
-            bound_tcp *= GOVERN_FROM * self.cap_m_s / v_meas
-        return bound_tcp, horizon_s * self.v_max_rad_s, governed
-
-    def _lead_ratio(self, q_c: FloatArray, q_p: FloatArray, bound_tcp: float, bound_joint: FloatArray) -> tuple[float, float]:
-        """(the worst of lead / bound over the TCP and the joints, the TCP lead m) of command ``q_c``."""
-        e = q_c - q_p
-        lead = float(np.linalg.norm(self.model.jacobian(q_p)[:3] @ e))
-        return max(lead / bound_tcp, float(np.max(np.abs(e) / bound_joint))), lead
+    @property
+    def horizon_s(self) -> float:
+        """The lead bound as time at the cap, s: the lookahead less the margin and one period (the lead is checked
+        when a command reaches the law; over the period it then holds, the arm moves up to cap × period further)."""
+        return max((1.0 - LEAD_MARGIN) * self.params.lookahead_s - self.dt_s, 0.1 * self.params.lookahead_s)
 
     def speed_scale(self, q_command_rad: FloatArray, q_measured_rad: FloatArray,
-                    qd_measured_rad_s: FloatArray) -> tuple[float, FloatArray, float, bool]:
-        """For the current command: (the factor in [0, 1] for the envelope's speed caps, the predicted arm (6,) rad,
-        the measured TCP speed m/s, whether the bound is governed by it)."""
-        q_m = np.asarray(q_measured_rad, dtype=np.float64)
-        qd_m = np.asarray(qd_measured_rad_s, dtype=np.float64)
-        v_meas = float(np.linalg.norm(self.model.jacobian(q_m)[:3] @ qd_m))
-        bound_tcp, bound_joint, governed = self._bounds(v_meas)
-        q_p = self.predicted_arm_rad(q_m, qd_m)
-        ratio, _ = self._lead_ratio(np.asarray(q_command_rad, dtype=np.float64), q_p, bound_tcp, bound_joint)
-        scale = 1.0 if ratio <= SOFT_FROM else max(0.0, (1.0 - ratio) / (1.0 - SOFT_FROM))
-        return scale, q_p, v_meas, governed
+                    qd_measured_rad_s: FloatArray) -> LeadAssessment:
+        """The current command against the arm predicted from its measured joints (6,) rad and speeds (6,) rad/s."""
+        packed = self._packed
+        packed[10], packed[11] = self._head, self.transit_cycles
+        scale, q_p, J_p, v_meas, bound, governed = _assess(
+            np.asarray(q_command_rad, dtype=np.float64), np.asarray(q_measured_rad, dtype=np.float64),
+            np.asarray(qd_measured_rad_s, dtype=np.float64), self._history, self._dh, self.v_max_rad_s, packed)
+        return LeadAssessment(float(scale), q_p, J_p, float(v_meas), float(bound), bool(governed))
 
-    def limit(self, q_command_rad: FloatArray, q_predicted_rad: FloatArray, measured_tcp_speed_m_s: float) -> LeadDecision:
-        """The command, pulled toward the predicted arm ``q_predicted_rad`` (from :meth:`speed_scale`) when its lead
-        is beyond the bound (call :meth:`remember` with what is finally sent)."""
+    def limit(self, q_command_rad: FloatArray, view: LeadAssessment) -> LeadDecision:
+        """The command, pulled toward the predicted arm of ``view`` (from :meth:`speed_scale` this cycle) when its
+        lead is beyond the bound (call :meth:`remember` with what is finally sent)."""
         q_c = np.asarray(q_command_rad, dtype=np.float64)
-        q_p = np.asarray(q_predicted_rad, dtype=np.float64)
-        bound_tcp, bound_joint, governed = self._bounds(measured_tcp_speed_m_s)
-        ratio, lead = self._lead_ratio(q_c, q_p, bound_tcp, bound_joint)
+        q_p = view.q_predicted_rad
+        ratio, lead = _ratio(q_c, q_p, view.jacobian_predicted, view.bound_tcp_m, self._joint_bound)
         if ratio <= 1.0:
-            return LeadDecision(q_c, False, governed, measured_tcp_speed_m_s, lead)
+            return LeadDecision(q_c, False, view.governed, view.measured_tcp_speed_m_s, lead)
         q_out = q_p + (q_c - q_p) / ratio
-        return LeadDecision(q_out, True, governed, measured_tcp_speed_m_s, lead / ratio)
+        return LeadDecision(q_out, True, view.governed, view.measured_tcp_speed_m_s, lead / ratio)
 
     def remember(self, q_sent_rad: FloatArray) -> None:
         """Note a command as sent (it is in transit from now on)."""

@@ -307,6 +307,10 @@ class _Session:
             self.run.target(frame.stamp_s, det.point_m)
         if det.raw_nearest_m is not None:
             self.run.raw_nearest(frame.stamp_s, det.raw_nearest_m)
+        if det.candidates_m is not None:
+            self.run.candidates(frame.stamp_s, det.candidates_m)
+        if det.tracking is not None:
+            self.run.tracking(frame.stamp_s, det.tracking)
         if result.goal.published and result.goal.T_base_goal is not None:
             self.run.goal(frame.stamp_s, result.goal.T_base_goal)
         self.run.timing(frame.stamp_s, stage_ms, det.stage_points,

@@ -138,6 +138,35 @@ class NearestConfig:
 
 
 @dataclass(frozen=True)
+class TrackingConfig:
+    """Hysteresis between fingertips at nearly the same range.
+
+    Applies where the target is the fast backend's robust nearest point on the image (``backend: fast``,
+    ``nearest.method: robust``, no voxel/ror/sor stage); elsewhere (the exact chain, ``follow filter``) it is ignored.
+
+    The candidates are the local nearest supported points of a frame: within ``window_m`` of the nearest one's range,
+    at least ``separation_m`` apart (3-D), at most ``max_candidates``. The tip being followed is kept (its match: the
+    nearest candidate within ``gate_radius_m`` of where it was) unless the nearest candidate is nearer to the camera by
+    more than ``switch_margin_m`` for ``switch_frames`` consecutive frames; a followed tip with no match within the
+    gate gives way to the nearest at once.
+    """
+
+    enabled: bool = False
+    switch_margin_m: float = _f(0.015, 0.0, 0.5, unit="m")
+    switch_frames: int = _f(3, 1, 1000)
+    gate_radius_m: float = _f(0.04, gt=0.0, hi=1.0, unit="m")
+    separation_m: float = _f(0.02, gt=0.0, hi=0.5, unit="m")
+    window_m: float = _f(0.05, gt=0.0, hi=1.0, unit="m")
+    max_candidates: int = _f(8, 1, 64)
+
+    def __post_init__(self) -> None:
+        if self.enabled and self.window_m <= self.switch_margin_m:
+            raise ConfigError(f"perception.tracking.window_m ({self.window_m:g} m) must exceed "
+                              f"perception.tracking.switch_margin_m ({self.switch_margin_m:g} m)",
+                              "a followed tip farther than the window is no candidate: raise window_m")
+
+
+@dataclass(frozen=True)
 class PerceptionConfig:
     """Cloud filters and target choice. ``exact`` follows PCL's semantics; ``fast`` works on the organized image."""
 
@@ -147,6 +176,7 @@ class PerceptionConfig:
     ror: RorConfig = field(default_factory=RorConfig)
     sor: SorConfig = field(default_factory=SorConfig)
     nearest: NearestConfig = field(default_factory=NearestConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
 
 
 # ---------------------------------------------------------------- mapping

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
+from follow import rosmsg
 from follow.frames import DepthFrame, FloatArray
+from follow.perception.tracking import TrackDecision
 from follow.recording import McapRecorder, chunk_compression_for, session_metadata
 
 TARGET_TOPIC = "/follow/target"
@@ -15,6 +19,9 @@ JOINTS_TOPIC = "/follow/joint_states"
 COMMAND_TOPIC = "/follow/joint_command"
 TIMING_TOPIC = "/follow/timing"
 SAFETY_TOPIC = "/follow/safety"
+CANDIDATES_TOPIC = "/follow/candidates"
+TRACKING_TOPIC = "/follow/tracking"
+POSE_ARRAY = "geometry_msgs/msg/PoseArray"
 BASE_FRAME = "base"
 
 
@@ -75,6 +82,33 @@ class RunLog:
         if arm_delay_s is not None:
             values["arm_delay_ms"] = f"{arm_delay_s * 1e3:.3f}"
         self.recorder.write_diagnostic(TIMING_TOPIC, stamp_s, "timing", "", values)
+
+    def candidates(self, stamp_s: float, points_cam_m: FloatArray) -> None:
+        """The frame's fingertip candidates (camera frame, m; nearest first) as a geometry_msgs/PoseArray on
+        ``/follow/candidates`` (identity orientations), for Foxglove / rviz2."""
+        t = rosmsg.typestore().types
+        pts = np.asarray(points_cam_m, dtype=np.float64).reshape(-1, 3)
+        quat = t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
+        poses = [t["geometry_msgs/msg/Pose"](position=t["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]),
+                                                                                   z=float(p[2])), orientation=quat)
+                 for p in pts]
+        ns = round(stamp_s * 1e9)
+        header = t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000,
+                                                                                nanosec=ns % 1_000_000_000),
+                                          frame_id=self.camera_frame)
+        self.recorder.write(CANDIDATES_TOPIC, POSE_ARRAY, t[POSE_ARRAY](header=header, poses=poses), stamp_s)
+
+    def tracking(self, stamp_s: float, decision: TrackDecision) -> None:
+        """The fingertip tracker's decision as a DiagnosticStatus on ``/follow/tracking``: ``action`` (acquire, keep,
+        hold, switch, lost, none), ``chosen`` (index into ``/follow/candidates``), ``candidates``, ``lead_mm`` (how
+        much nearer the nearest candidate is, mm), ``challenger_frames``, ``match_mm`` (the followed tip's move since
+        the last frame, mm); level WARN on a switch or a loss."""
+        d = decision
+        values = {"action": d.action, "chosen": str(d.chosen), "candidates": str(d.candidates),
+                  "lead_mm": f"{d.lead_m * 1e3:.2f}", "challenger_frames": str(d.challenger_frames),
+                  "match_mm": f"{d.match_m * 1e3:.2f}"}
+        level = 1 if d.action in ("switch", "lost") else 0
+        self.recorder.write_diagnostic(TRACKING_TOPIC, stamp_s, "tracking", d.action, values, level)
 
     def safety(self, stamp_s: float, kind: str, detail: str, level: int = 1) -> None:
         """A safety event: what the envelope clamped or refused."""

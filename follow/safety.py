@@ -41,7 +41,7 @@ from follow.errors import SafetyError
 from follow.frames import FloatArray
 from follow.kinematics import URModel, manipulability_condition
 from follow.latency import DelayEstimator
-from follow.lead_guard import LeadGuard
+from follow.lead_guard import LeadAssessment, LeadGuard
 from follow.profile import RobotConfig, SafetyConfig
 
 EVENT_KINDS = (
@@ -342,6 +342,8 @@ class SafetyEnvelope:
         self.nominal_arm_delay_s = self.lead_guard.params.command_to_motion_s  # before identification, s
         self._fixed_delay_s = robot.arm_delay_s
         self._cycles_measured = 0
+        self._identified_s: float | None = None
+        self._delay_in_use_s = self.nominal_arm_delay_s if robot.arm_delay_s is None else float(robot.arm_delay_s)
         self.counts: dict[str, int] = dict.fromkeys(EVENT_KINDS, 0)
         self._active: set[str] = set()
         self._q = np.zeros(6)
@@ -391,7 +393,8 @@ class SafetyEnvelope:
         self.lead_guard.reset(self._q)
         self.delay_estimator.reset()
         self._cycles_measured = 0
-        self.lead_guard.set_command_to_motion_s(self.arm_delay_s)
+        self._refresh_delay()
+        self.lead_guard.set_command_to_motion_s(self._delay_in_use_s)
         self._ready = True
 
     # ------------------------------------------------------------ kinematics, memoised per configuration
@@ -466,7 +469,7 @@ class SafetyEnvelope:
             if target is None:
                 halted = True
 
-        lead: tuple[float, FloatArray, float, bool] | None = None
+        lead: LeadAssessment | None = None
         if q_measured_rad is not None and qd_measured_rad_s is not None:
             lead = self._lead_scale(q_measured_rad, qd_measured_rad_s, t_s, fired, now)
         if target is None:
@@ -475,8 +478,8 @@ class SafetyEnvelope:
             speed_scale = 0.0
         else:
             v_des, speed_scale = self._desired_velocity(target, t_s, fired, now)
-            if lead is not None and lead[0] < 1.0:
-                v_des = v_des * lead[0]
+            if lead is not None and lead.scale < 1.0:
+                v_des = v_des * lead.scale
             if speed_scale == 0.0:
                 halted = True
 
@@ -497,7 +500,7 @@ class SafetyEnvelope:
             q_new = np.clip(q_new, self.q_lo_hard, self.q_hi_hard)
             v_new = (q_new - self._q) / dt
         if lead is not None:
-            q_new, v_new = self._bound_lead(q_new, v_new, lead[1], lead[2], t_s, fired, now)
+            q_new, v_new = self._bound_lead(q_new, v_new, lead, t_s, fired, now)
         p_new = self._fk(q_new)[:3, 3]
         if not self._inside_box(p_new, self.box_lo_m, self.box_hi_m):
             # brake as hard as the acceleration limit allows; hold only when even that command would leave the box
@@ -519,45 +522,52 @@ class SafetyEnvelope:
         return SafetyDecision(q_new.copy(), fired, frozenset(now), halted, speed_scale)
 
     def _identify(self, q_sent_rad: FloatArray, q_measured_rad: FloatArray) -> None:
-        """Feed the delay identification; every ``_DELAY_REFRESH_CYCLES`` hand the lead bound the current delay."""
+        """Feed the delay identification; every ``_DELAY_REFRESH_CYCLES`` take the newest delay (for the lead bound,
+        and for :attr:`arm_delay_s` / :attr:`identified_delay_s`, which are read every cycle)."""
         self.delay_estimator.update(q_sent_rad, q_measured_rad)
         self._cycles_measured += 1
-        if self._fixed_delay_s is None and self._cycles_measured % _DELAY_REFRESH_CYCLES == 0:
-            self.lead_guard.set_command_to_motion_s(self.arm_delay_s)
+        if self._cycles_measured % _DELAY_REFRESH_CYCLES == 0:
+            self._refresh_delay()
+
+    def _refresh_delay(self) -> None:
+        found = self.delay_estimator.delay_s
+        self._identified_s = None if found is None else float(found)
+        if self._fixed_delay_s is not None:
+            self._delay_in_use_s = float(self._fixed_delay_s)
+        else:
+            self._delay_in_use_s = self.nominal_arm_delay_s if found is None else float(found)
+            self.lead_guard.set_command_to_motion_s(self._delay_in_use_s)
 
     @property
     def identified_delay_s(self) -> float | None:
-        """The arm's command → motion delay identified from its feedback so far (s), or None (see
-        :attr:`follow.latency.DelayEstimator.status` for why)."""
-        return self.delay_estimator.delay_s
+        """The arm's command → motion delay identified from its feedback (s), as of the last refresh (every
+        ``_DELAY_REFRESH_CYCLES`` cycles), or None (see :attr:`follow.latency.DelayEstimator.status` for why)."""
+        return self._identified_s
 
     @property
     def arm_delay_s(self) -> float:
         """The command → motion delay in use (s): ``robot.arm_delay_s`` when the profile fixes it, else the identified
         one, else the nominal servoJ delay (5 ms of transport + the lookahead)."""
-        if self._fixed_delay_s is not None:
-            return float(self._fixed_delay_s)
-        found = self.delay_estimator.delay_s
-        return self.nominal_arm_delay_s if found is None else float(found)
+        return self._delay_in_use_s
 
     def _lead_scale(self, q_measured_rad: FloatArray, qd_measured_rad_s: FloatArray, t_s: float,
-                    fired: list[SafetyEvent], now: set[str]) -> tuple[float, FloatArray, float, bool] | None:
+                    fired: list[SafetyEvent], now: set[str]) -> LeadAssessment | None:
         """The lead guard's view of the current command (:meth:`follow.lead_guard.LeadGuard.speed_scale`); None for
         a malformed measurement (then the commands alone are bounded this cycle)."""
         q_m = np.asarray(q_measured_rad, dtype=np.float64)
         qd_m = np.asarray(qd_measured_rad_s, dtype=np.float64)
         if q_m.shape != (6,) or qd_m.shape != (6,) or not (np.isfinite(q_m).all() and np.isfinite(qd_m).all()):
             return None
-        scale, q_p, v_meas, governed = self.lead_guard.speed_scale(self._q, q_m, qd_m)
-        if governed:
-            self._event("measured_speed_governed", lambda: f"measured TCP speed {v_meas:.3f} m/s near the cap "
-                        f"{self.config.max_tcp_speed_m_s} m/s: lead bound lowered", t_s, fired, now)
-        return scale, q_p, v_meas, governed
+        view = self.lead_guard.speed_scale(self._q, q_m, qd_m)
+        if view.governed:
+            self._event("measured_speed_governed", lambda: f"measured TCP speed {view.measured_tcp_speed_m_s:.3f} m/s "
+                        f"near the cap {self.config.max_tcp_speed_m_s} m/s: lead bound lowered", t_s, fired, now)
+        return view
 
-    def _bound_lead(self, q_new: FloatArray, v_new: FloatArray, q_predicted_rad: FloatArray, v_meas: float,
-                    t_s: float, fired: list[SafetyEvent], now: set[str]) -> tuple[FloatArray, FloatArray]:
+    def _bound_lead(self, q_new: FloatArray, v_new: FloatArray, view: LeadAssessment, t_s: float,
+                    fired: list[SafetyEvent], now: set[str]) -> tuple[FloatArray, FloatArray]:
         """The command pulled toward the predicted arm where its lead would still let the arm outrun the caps."""
-        decision = self.lead_guard.limit(q_new, q_predicted_rad, v_meas)
+        decision = self.lead_guard.limit(q_new, view)
         if not decision.limited:
             return q_new, v_new
         self._event("arm_lead_limited", lambda: f"command {decision.lead_m * 1e3:.1f} mm ahead of the arm at most: "

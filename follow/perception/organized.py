@@ -240,6 +240,120 @@ def _best_first(bmin, blb, depth, unit, lo, hi, rx, ry, block, test, r_s, fx, fy
     return best_v, best_u, best_s, best_need, worst_s, tested
 
 
+@njit(cache=True, nogil=True)
+def _candidates(blb, depth, unit, lo, hi, rx, ry, block, r_s, fx, fy,  # type: ignore[no-untyped-def]
+                min_support, frac, margin, window_m, sep_m, max_out, out):
+    """Local nearest supported pixels: per tile, its nearest pixel passing the support test, over the tiles whose
+    range bound lies within ``window_m`` of the nearest supported range; then, nearest first, each one kept when no
+    kept one lies within ``sep_m`` (3-D) of it. Writes rows ``(v, u, support, need, range_m)`` to ``out``; returns
+    how many, and the best rejected support and pixels tested (as :func:`_best_first`).
+
+    The first row is the pixel :func:`_best_first` finds (every tile that could hold a nearer one is searched to the
+    end); a tile that cannot hold the nearest stops after 2 failed tests (a speckle tile costs no more).
+    """
+    h, w = depth.shape
+    nbx = (w + block - 1) // block
+    order = np.argsort(blb)
+    ideal = math.pi * r_s * r_s * fx * fy
+    nt = len(blb)
+    tv = np.empty(nt, np.int64)
+    tu = np.empty(nt, np.int64)
+    ts = np.empty(nt, np.int64)
+    tneed = np.empty(nt, np.float64)
+    tr = np.empty(nt, np.float64)
+    m_t = 0
+    best_r = np.inf
+    worst_s = 0
+    tested = 0
+    cand_r2 = np.empty(block * block, np.float64)
+    cand_i = np.empty(block * block, np.int64)
+    for bi in order:
+        bound = best_r + window_m
+        if not (blb[bi] < bound * bound):
+            break
+        can_hold_best = blb[bi] < best_r * best_r
+        bv0 = (bi // nbx) * block
+        bu0 = (bi % nbx) * block
+        m = 0
+        for v in range(bv0, min(bv0 + block, h)):
+            ry2 = 1.0 + ry[v] * ry[v]
+            for u in range(bu0, min(bu0 + block, w)):
+                zz = _z(depth, v, u, unit, lo, hi)
+                if zz > 0.0:
+                    cand_r2[m] = zz * zz * (ry2 + rx[u] * rx[u])
+                    cand_i[m] = v * w + u
+                    m += 1
+        if m == 0:
+            continue
+        fails = 0
+        while True:
+            # the tile's nearest untested pixel (a selection, not a sort: the first one usually passes)
+            j = np.argmin(cand_r2[:m])
+            r2j = cand_r2[j]
+            cand_r2[j] = np.inf
+            if not (r2j < bound * bound):
+                break
+            if not can_hold_best and fails >= 2:
+                break
+            v = cand_i[j] // w
+            u = cand_i[j] % w
+            if v < margin or u < margin or v >= h - margin or u >= w - margin:
+                continue
+            tested += 1
+            zc = np.float32(depth[v, u]) * unit
+            need = max(float(min_support), frac * ideal / (zc * zc))
+            s = _ball_count(depth, unit, lo, hi, rx, ry, v, u, r_s, fx, fy)
+            if s >= need:
+                r = np.sqrt(r2j)
+                tv[m_t] = v
+                tu[m_t] = u
+                ts[m_t] = s
+                tneed[m_t] = need
+                tr[m_t] = r
+                m_t += 1
+                best_r = min(best_r, r)
+                break
+            fails += 1
+            worst_s = max(worst_s, s)
+    n_out = 0
+    if m_t == 0:
+        return 0, worst_s, tested
+    # a tile's pixel is a local nearest point when no nearer tile's pixel lies within sep_m of it (suppressing
+    # against every nearer one, kept or not, so a surface sloping away gives one candidate, not one per tile)
+    px = np.empty(m_t, np.float64)
+    py = np.empty(m_t, np.float64)
+    pz = np.empty(m_t, np.float64)
+    sep2 = sep_m * sep_m
+    seen = 0
+    for j in np.argsort(tr[:m_t]):
+        if n_out >= max_out or tr[j] > best_r + window_m:
+            break
+        zc = np.float32(depth[tv[j], tu[j]]) * unit
+        x = rx[tu[j]] * zc
+        y = ry[tv[j]] * zc
+        ok = True
+        for k in range(seen):
+            dx = x - px[k]
+            dy = y - py[k]
+            dz = zc - pz[k]
+            if dx * dx + dy * dy + dz * dz < sep2:
+                ok = False
+                break
+        px[seen] = x
+        py[seen] = y
+        pz[seen] = zc
+        seen += 1
+        if not ok:
+            continue
+        out[n_out, 0] = tv[j]
+        out[n_out, 1] = tu[j]
+        out[n_out, 2] = ts[j]
+        out[n_out, 3] = tneed[j]
+        out[n_out, 4] = tr[j]
+        n_out += 1
+    return n_out, worst_s, tested
+
+
 @dataclass(frozen=True)
 class Rays:
     """Per-column and per-row ray slopes of a camera (float32), its focal lengths (px), per-tile min |ray|²."""
@@ -372,6 +486,56 @@ def robust_search(prep: Prepared, rays: Rays, support_radius_m: float, min_suppo
         support_radius_m, rays.fx, rays.fy, min_support, min_support_fraction, border_margin_px)
     if v < 0:
         return SearchResult(-1, -1, 0, float(need), int(worst), int(tested), None, 0, False)
+    point, n_ref, fitted = refine_pixel(prep, rays, int(v), int(u), refine_radius_m)
+    return SearchResult(int(v), int(u), int(s), float(need), int(worst), int(tested), point, int(n_ref), bool(fitted))
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Local nearest supported pixels of a frame, nearest first (see :func:`_candidates`).
+
+    Attributes:
+        v, u: pixel rows and columns (int64).
+        support: points within the support radius (not counting the pixel's own).
+        required: support each one needed at its depth.
+        range_m: Euclidean range from the camera (m).
+        points_m: ``(K, 3)`` their 3-D points, camera optical frame (m; the pixels, not refined).
+        best_rejected_support, tested: as :class:`SearchResult`.
+    """
+
+    v: np.ndarray
+    u: np.ndarray
+    support: np.ndarray
+    required: FloatArray
+    range_m: FloatArray
+    points_m: FloatArray
+    best_rejected_support: int
+    tested: int
+
+
+def candidates(prep: Prepared, rays: Rays, support_radius_m: float, min_support: int, min_support_fraction: float,
+               border_margin_px: int, window_m: float, separation_m: float, max_candidates: int) -> Candidates:
+    """Up to ``max_candidates`` local nearest supported pixels within ``window_m`` (m) of the nearest one's range,
+    at least ``separation_m`` (m, 3-D) apart, nearest first; the first is :func:`robust_search`'s seed."""
+    lo, hi = _raw_bounds(prep, True)
+    out = np.zeros((max(1, max_candidates), 5), np.float64)
+    n, worst, tested = _candidates(
+        prep.tile_lb_crop, prep.depth, prep.unit, lo, hi, rays.rx, rays.ry, BLOCK_PX, support_radius_m, rays.fx,
+        rays.fy, min_support, min_support_fraction, border_margin_px, window_m, separation_m, max(1, max_candidates),
+        out)
+    rows = out[: int(n)]
+    v = rows[:, 0].astype(np.int64)
+    u = rows[:, 1].astype(np.int64)
+    z = prep.depth[v, u].astype(np.float32) * prep.unit
+    pts = np.column_stack((rays.rx[u] * z, rays.ry[v] * z, z)).astype(np.float64)
+    return Candidates(v, u, rows[:, 2].astype(np.int64), rows[:, 3].copy(), rows[:, 4].copy(), pts, int(worst),
+                      int(tested))
+
+
+def refine_pixel(prep: Prepared, rays: Rays, v: int, u: int, refine_radius_m: float) -> tuple[FloatArray, int, bool]:
+    """The target refined from seed pixel (v, u) by the local apex fit (see :func:`_fit_apex`): point (m), points
+    fitted, whether the fit held; the pixel's own point when ``refine_radius_m`` is 0."""
+    lo, hi = _raw_bounds(prep, True)
     if refine_radius_m > 0:
         # curvature 1/(2R) for radii between 4 mm (a fingertip) and 0.5 m (nearly flat); fit around the seed, then
         # once more around the first apex so that the patch is centred on it
@@ -388,7 +552,7 @@ def robust_search(prep: Prepared, rays: Rays, support_radius_m: float, min_suppo
             point = np.array([px, py, pz], dtype=np.float64)
     else:
         point, n_ref, fitted = pixel_point(prep, rays, int(v), int(u)), 1, False
-    return SearchResult(int(v), int(u), int(s), float(need), int(worst), int(tested), point, int(n_ref), bool(fitted))
+    return point, int(n_ref), bool(fitted)
 
 
 def ball_count(prep: Prepared, rays: Rays, v: int, u: int, radius_m: float) -> int:
@@ -404,5 +568,6 @@ def warm_up() -> None:
     for depth, unit in ((np.full((24, 32), 1000, np.uint16), 0.001), (np.full((24, 32), 1.0, np.float32), 1.0)):
         prep = prepare(depth, unit, 0.1, 5.0, rays)
         robust_search(prep, rays, 0.05, 3, 0.1, 1, 0.02)
+        candidates(prep, rays, 0.05, 3, 0.1, 1, 0.05, 0.02, 4)
         nearest_pixel(prep, rays, crop=False)
         ball_count(prep, rays, 5, 5, 0.05)

@@ -20,6 +20,7 @@ from follow.perception.cloud import crop_depth, depth_points, finite_mask, raw_n
 from follow.perception.cloud import warm_up as warm_up_depth_points
 from follow.perception.nearest import NearestResult, confidence_of, robust_nearest
 from follow.perception.outliers import radius_outlier_mask, statistical_outlier_mask
+from follow.perception.tracking import TipTracker, TrackDecision
 from follow.perception.voxel import voxel_grid
 from follow.profile import PerceptionConfig
 
@@ -38,6 +39,9 @@ class Detection:
         stage_ms: compute time of each stage (ms); empty when no timer was given.
         reason: why there is no target ("" when there is one).
         cloud_m: the filtered cloud (N, 3) float32 (m) when the pipeline was asked to keep it, else None.
+        candidates_m: with ``perception.tracking`` on, the frame's fingertip candidates ``(K, 3)`` (m, camera frame,
+            nearest first, unrefined pixels), else None.
+        tracking: with ``perception.tracking`` on, the tracker's decision (which candidate, and why), else None.
     """
 
     point_m: FloatArray | None
@@ -47,6 +51,8 @@ class Detection:
     stage_ms: dict[str, float] = field(default_factory=dict)
     reason: str = ""
     cloud_m: Float32Array | None = None
+    candidates_m: FloatArray | None = None
+    tracking: TrackDecision | None = None
 
 
 class _Clock:
@@ -81,6 +87,9 @@ class Pipeline:
         self.timer = timer
         self.keep_cloud = keep_cloud
         self._rays = organized.Rays.of(info)
+        # tracking works on the fast backend's candidates; the cloud chains keep the plain robust nearest point
+        tracked = config.backend == "fast" and config.nearest.method == "robust" and not self._needs_cloud()
+        self.tracker = TipTracker(config.tracking) if config.tracking.enabled and tracked else None
         if config.backend == "fast":
             organized.warm_up()
         if config.sor.enabled or config.ror.enabled:
@@ -89,6 +98,11 @@ class Pipeline:
             warm_up_depth_points()
 
     # ------------------------------------------------------------------ public
+    def reset(self) -> None:
+        """Forget state carried across frames (the followed fingertip); the next frame starts afresh."""
+        if self.tracker is not None:
+            self.tracker.reset()
+
     def process(self, frame: DepthFrame) -> Detection:
         """Run the chain on one frame. Never raises on bad pixel data (NaN, zeros, saturated): no target instead."""
         shape = np.shape(frame.depth)
@@ -130,6 +144,8 @@ class Pipeline:
             v, u = organized.nearest_pixel(prep, self._rays, crop=True)
             res = (NearestResult(organized.pixel_point(prep, self._rays, v, u), 1.0, 0) if v >= 0
                    else NearestResult(None, 0.0, 0, "no valid points"))
+        elif self.tracker is not None:
+            return self._track(prep, raw, points, ms, clock)
         else:
             n = c.nearest
             sr = organized.robust_search(prep, self._rays, n.support_radius_m, n.min_support, n.min_support_fraction,
@@ -143,6 +159,28 @@ class Pipeline:
                        else NearestResult(None, conf, sr.support, "confidence below min_confidence"))
         clock.lap("nearest")
         return Detection(res.point_m, res.confidence if res.point_m is not None else 0.0, raw, points, ms, res.reason)
+
+    def _track(self, prep: organized.Prepared, raw: FloatArray | None, points: dict[str, int],
+               ms: dict[str, float], clock: _Clock) -> Detection:
+        """The robust nearest point with hysteresis: candidates → tracker → refine the chosen one."""
+        assert self.tracker is not None
+        n, t = self.config.nearest, self.config.tracking
+        cands = organized.candidates(prep, self._rays, n.support_radius_m, n.min_support, n.min_support_fraction,
+                                     n.border_margin_px, t.window_m, t.separation_m, t.max_candidates)
+        points["candidates"] = len(cands.range_m)
+        decision = self.tracker.update(cands.points_m, cands.range_m)
+        clock.lap("candidates")
+        if decision.chosen < 0:
+            reason = "no valid points" if prep.n_crop == 0 else "no point has enough support"
+            return Detection(None, 0.0, raw, points, ms, reason, None, cands.points_m, decision)
+        i = decision.chosen
+        point, _, _ = organized.refine_pixel(prep, self._rays, int(cands.v[i]), int(cands.u[i]), n.refine_radius_m)
+        conf = confidence_of(int(cands.support[i]), float(cands.required[i]))
+        clock.lap("nearest")
+        if conf < n.min_confidence:
+            return Detection(None, 0.0, raw, points, ms, "confidence below min_confidence", None, cands.points_m,
+                             decision)
+        return Detection(point, conf, raw, points, ms, "", None, cands.points_m, decision)
 
     def _process_cloud(self, frame: DepthFrame) -> Detection:
         c = self.config

@@ -97,6 +97,7 @@ def checked(robust: Pipeline) -> dict[str, tuple[list[str], list[str]]]:
     out = {}
     for path in FRAMES:
         frame = load(path)
+        robust.reset()  # the frames are 20 camera frames apart: no fingertip to carry from one to the next
         det = robust.process(frame)
         check = OnPerson(frame)
         out[f"{path.parent.name}/{path.name}"] = (check.problems(det.point_m), check.problems(det.raw_nearest_m))
@@ -122,3 +123,39 @@ def test_the_checker_rejects_the_plain_nearest_pixel_on_stray_pixels(
     # 231615 holds the stray near pixels the dataset notes; 230536 has flying pixels in front of the hand
     assert len(rejected) >= 5, rejected
     assert any(name.startswith("20210326-231615/") for name in rejected)
+
+
+# ---------------------------------------------------------------- no hopping between fingertips (perception.tracking)
+@pytest.fixture(scope="module")
+def hop_jumps() -> dict[bool, np.ndarray]:
+    """Frame-to-frame jumps (mm) over each real frame played 30 times with fresh sensor noise, tracking off / on."""
+    from bench.perception import sr305_jumps
+
+    return {tracking: sr305_jumps(tracking) for tracking in (False, True)}
+
+
+@needs_data
+def test_tracking_stops_the_hops_between_fingertips(hop_jumps: dict[bool, np.ndarray]) -> None:
+    off, on = hop_jumps[False], hop_jumps[True]
+    assert np.count_nonzero(off > 60.0) >= 5, "the plain robust point no longer hops: the check says nothing"
+    assert np.count_nonzero(on > 60.0) == 0
+    assert np.percentile(on, 95) < 0.5 * np.percentile(off, 95)
+
+
+@needs_data
+@pytest.mark.parametrize("name", [f"{p.parent.name}/{p.name}" for p in FRAMES])
+def test_tracked_targets_lie_on_the_person(name: str) -> None:
+    """Tracking chooses among supported candidates only: over 10 noisy replays of a frame, every candidate it
+    follows passes the same checker as the clean frame's."""
+    from bench.perception import noisy_sr305
+
+    pipe = make_pipeline(load_profile("robust", [*CROP, "perception.tracking.enabled=true"]).perception, SR305)
+    frame = load(DATA / name)
+    check = OnPerson(frame)
+    rng = np.random.default_rng(7)
+    for k in range(10):
+        det = pipe.process(noisy_sr305(np.asarray(frame.depth), rng, k / 30.0))
+        assert det.tracking is not None and det.candidates_m is not None and det.tracking.chosen >= 0
+        # the chosen candidate's own pixel (the refinement after it is the robust path's, tracking or not)
+        seed = det.candidates_m[det.tracking.chosen]
+        assert check.problems(seed) == [], f"{name} replay {k} ({det.tracking.action})"

@@ -21,7 +21,7 @@ LAYERS: dict[str, int] = {
     "follow.realtime": 3, "follow.color_images": 3, "follow.pacing": 3,
     "follow.engine": 4, "follow.record": 4, "follow.demo": 4, "follow.live": 4, "follow.live_loop": 4, "follow.live_capture": 4,
     "follow.control_loop": 4,
-    "follow.inspect_tools": 4,
+    "follow.inspect_tools": 4, "follow.sweep": 4,
     "cli": 5,
 }
 PURE_LAYER = 1

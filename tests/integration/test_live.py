@@ -101,7 +101,11 @@ def test_ctrl_c_stops_the_robot_and_exits_130(tmp_path: Path) -> None:
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert wait_for(run.exists, 20.0)
-        time.sleep(3.0)  # the run file opens before the robot: give the loop time to run
+        # the run file opens before the loop starts (its process, the robot, the compiled kernels: seconds on a busy
+        # machine); camera frames are written only once it runs (≈ 0.2 MB each, flushed every half second): wait for
+        # a few megabytes of them rather than for a fixed time, then let it run a moment more
+        assert wait_for(lambda: run.stat().st_size > 2_000_000, 60.0), run.stat().st_size
+        time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=20)
     finally:

@@ -17,6 +17,30 @@ REPO = Path(__file__).resolve().parent.parent
 SHARED_DATA = REPO.parent / "shared" / "data"
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Compile the run-time numba kernels once, before any test (numba caches them beside the modules): on a fresh
+    clone the first `follow` subprocess would otherwise spend tens of seconds of a busy machine compiling them,
+    inside a test that times a live session."""
+    import numpy as np
+
+    from follow.cameras.synthetic import render_frame
+    from follow.engine import EngineCore
+    from follow.frames import CameraInfo
+    from follow.live_loop import live_envelope, live_planner
+    from follow.profile import load_profile
+    from follow.robots.sim import SimRobot
+
+    profile = load_profile("robust")
+    robot = SimRobot(profile.robot)
+    state = robot.state()
+    core = EngineCore(profile, CameraInfo.kinect2_sd(), state.q_rad, 0.0)
+    core.warm_up(render_frame(profile.camera, 0.0))
+    core.on_cycle(state)
+    state.extra["control_period_s"] = profile.robot.control_period_s
+    live_envelope(profile, state).filter(live_planner(profile, state).update(state.q_rad, 0.0), 0.0, 0.0,
+                                         state.q_rad, np.zeros(6))
+
+
 def shared_data(*parts: str) -> Path:
     """A path under ../shared/data, skipping the test when the folder is absent (a user's clone has none)."""
     path = SHARED_DATA.joinpath(*parts)

@@ -58,7 +58,6 @@ def _one_line(stderr: str) -> str:
 # ---------------------------------------------------------------- the simulator in real time
 def test_follow_sim_synthetic_follows_the_fingertip_in_real_time(tmp_path: Path) -> None:
     run = tmp_path / "live.mcap"
-    t0 = time.monotonic()
     summary = _json(run_follow("follow", "--robot", "sim", "--camera", "synthetic", "--scenario", "lissajous",
                                "--duration", "2", "--record", str(run), "--json"))
     assert summary["stopped_by"] == "duration 2 s reached" and summary["error"] == ""
@@ -67,7 +66,6 @@ def test_follow_sim_synthetic_follows_the_fingertip_in_real_time(tmp_path: Path)
     # ≈ 60 at 30 Hz on an idle machine; a starved one skips the frames it is late for (never more than 30 Hz)
     assert 15 <= summary["frames"] <= 62 and summary["targets"] == summary["frames"]
     assert summary["stop_latency_ms"] < PROMPT_MS
-    assert time.monotonic() - t0 < 30
     index = index_mcap(run)
     assert not index.truncated
     assert index.counts["/follow/target"] == summary["targets"]

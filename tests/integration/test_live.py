@@ -221,7 +221,10 @@ def test_replay_on_a_robot_over_rtde(tmp_path: Path) -> None:
     tcp = load_trajectory(run, RUN_TCP_TOPIC)
     assert tcp.t_s[0] == pytest.approx(1 / 30, abs=0.02) and tcp.t_s[-1] > 0.9  # the recording's clock
     ev = evaluate(load_trajectory(rec.with_name("short.ref.csv")), tcp)  # the arm followed the lissajous
-    assert np.linalg.norm(np.ptp(tcp.p_m, axis=0)) > 0.002 and ev.rmse_3d_mm < 3.0, ev.to_dict()
+    # the fake answers like servoJ (≈ 40 ms behind over loopback) and one second is too short to identify that
+    # delay, so the nominal 35 ms is predicted over: 2–3.5 mm here (the replay of the whole lissajous on the 35 ms
+    # simulated arm: 3.2 mm); an arm that did not follow would be off by the lissajous' centimetres
+    assert np.linalg.norm(np.ptp(tcp.p_m, axis=0)) > 0.002 and ev.rmse_3d_mm < 5.0, ev.to_dict()
 
 
 def test_record_with_a_reference_robot_and_evaluate_against_it(tmp_path: Path) -> None:

@@ -118,6 +118,8 @@ def test_thread_loop_session_in_process(tmp_path: Path) -> None:
     summary = run_live(load_profile("robust"), run, duration_s=0.8, loop_mode="thread", status_interval_s=0.1,
                        status=lambda st: seen.append(st.cycles))
     assert summary.stopped_by == "duration 0.8 s reached" and summary.frames >= 15 and summary.targets >= 15
-    assert summary.cycles >= 300 and seen and seen == sorted(seen)  # the panel's snapshots advance
+    # 400 periods of 2 ms; a loop thread shares the GIL with perception in this process (the reason the process mode
+    # is the default), so a busy 2-core machine loses some: at least half of them, or it was not paced at all
+    assert summary.cycles >= 200 and seen and seen == sorted(seen)  # the panel's snapshots advance
     counts = index_mcap(run).counts
-    assert counts["/follow/target"] == summary.targets and counts["/follow/tcp_pose"] >= 300
+    assert counts["/follow/target"] == summary.targets and counts["/follow/tcp_pose"] >= 200

@@ -5,8 +5,8 @@ log) and never raises, so the control loop runs — less punctually — without 
 
 * :func:`set_realtime_priority` / :func:`set_normal_priority`: SCHED_FIFO for the calling thread (fallback nice −10).
 * :func:`relax_helper_threads` / :func:`restore_helper_threads`: the process' other threads (the robot client's I/O
-  threads) at a negative nice and a 0.5 ms timer slack, so that their 10 kHz socket polling costs a third of the
-  CPU it costs at SCHED_FIFO while they stay ahead of the engine's normal threads.
+  threads) at normal scheduling, nice −10 and the default timer slack, so that their 10 kHz socket polling costs
+  about half the CPU it costs at SCHED_FIFO while they stay ahead of the engine's normal threads.
 * :class:`LowLatency`: for the life of a real-time section, holds the PM QoS CPU latency request at 0 µs
   (``/dev/cpu_dma_latency``, what ``cyclictest`` does: idle CPUs poll instead of entering deep C-states or halting
   the virtual CPU, which cuts wake-up latency) and shortens the GIL switch interval (a thread that needs the GIL
@@ -30,7 +30,7 @@ CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
 MCL_CURRENT = 1
 DEFAULT_SWITCH_INTERVAL_S = 0.0005  # GIL hand-over bound inside the loop's process (Python's default is 0.005 s)
 HELPER_NICE = -10  # the robot client's threads: ahead of the engine's normal threads (see relax_helper_threads)
-HELPER_TIMER_SLACK_NS = 500_000  # their sleeps may end up to 0.5 ms late: far fewer wake-ups (relax_helper_threads)
+HELPER_TIMER_SLACK_NS = 50_000  # their sleeps may end 50 µs late: the kernel batches their wake-ups (relax_helper_threads)
 DEFAULT_TIMER_SLACK_NS = 50_000  # Linux's default timer slack for a normal thread
 
 
@@ -85,10 +85,12 @@ def relax_helper_threads(nice: int = HELPER_NICE, timer_slack_ns: int = HELPER_T
 
     ur_rtde's two receive threads poll their sockets every 100 µs (``sleep_for(100 µs)`` when no package is there):
     at SCHED_FIFO the kernel honours that to the microsecond (real-time threads get no timer slack), ≈ 10,000
-    wake-ups a second each — 0.17 of a core on this kind of VM, as much as the loop itself. At normal scheduling
-    with a 0.5 ms slack the kernel batches those wake-ups (one every ≈ 0.6 ms): a package waits at most that long
-    in the socket, well inside a 2 ms period, for about a third of the CPU (``python -m bench live`` reports it).
-    The negative nice keeps them ahead of the engine's normal threads, so a lock they hold is released soon.
+    wake-ups a second each — 0.17 of a core on this kind of VM, as much as the loop itself, and perception starved
+    beside it on 2 cores. At normal scheduling with the default 50 µs slack they cost about half of that. They must
+    stay prompt: ur_rtde's servoJ waits until the control interface's receive thread has seen the controller ready
+    for the next command, so a 0.5 ms slack (a third of the CPU) made the loop miss ≈ 4 % of its periods beside
+    ``cyclictest`` (``python -m bench live``), 50 µs none. The negative nice keeps them ahead of the engine's normal
+    threads, so neither that wait nor a lock they hold lasts.
     """
     threads = _other_threads()
     niced = slackened = 0
@@ -169,3 +171,4 @@ class LowLatency:
     def describe(self) -> str:
         """What was obtained, for the log ("none" when the OS refused everything)."""
         return ", ".join(self.obtained) or "none"
+

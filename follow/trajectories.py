@@ -133,6 +133,42 @@ def load_arm_delay_ms(run: str | Path) -> float | None:
     return found
 
 
+def arm_peak_tcp_speed_m_s(run: str | Path, topic: str = "/follow/joint_states") -> float | None:
+    """The arm's measured peak TCP speed (m/s) in a run: max ``|J(q) q̇|`` over its joint states — positions and the
+    speeds the run derived in the controller's own clock — with the kinematics of the run's profile (UR5 when it
+    has none). Unlike a chord over ``/follow/tcp_pose``, whose stamps are the host's in a live run (a controller
+    sample that arrives 0.7 ms after the previous one looks 3× as fast), this is the arm's speed. None without
+    joint states (a CSV, a bag, a foreign run)."""
+    from follow.kinematics import model_by_name
+    from follow.recording import profile_yaml_of
+
+    p = Path(run)
+    if not p.is_file():
+        return None
+    with open(p, "rb") as f:
+        if f.read(8) != b"\x89MCAP0\r\n":
+            return None
+    if index_mcap(p).topics.get(topic) != rosmsg.JOINT_STATE:
+        return None
+    name = "UR5"
+    text = profile_yaml_of(p)
+    if text:
+        import yaml
+
+        robot = (yaml.safe_load(text) or {}).get("robot") or {}
+        name = str(robot.get("model", name))
+    model = model_by_name(name)
+    peak: float | None = None
+    for _, _, _, msg in iter_messages(p, {topic}):
+        q = np.asarray(msg.position, dtype=np.float64)
+        qd = np.asarray(msg.velocity, dtype=np.float64)
+        if q.shape != (6,) or qd.shape != (6,) or not (np.isfinite(q).all() and np.isfinite(qd).all()):
+            continue
+        v = float(np.linalg.norm(model.jacobian(q)[:3] @ qd))
+        peak = v if peak is None else max(peak, v)
+    return peak
+
+
 def load_trajectory(path: str | Path, topic: str | None = None) -> Trajectory:
     """Load a trajectory from CSV, TUM text, an MCAP or a ROS 1 / ROS 2 bag (a PoseStamped topic: ``topic``, else
     the reference or the run's TCP, else the only PoseStamped topic). Stamps in seconds, positions in metres."""

@@ -24,7 +24,7 @@ from follow.evaluate import Trajectory, evaluate
 from follow.mapping import reference_positions
 from follow.profile import load_profile
 from follow.recording import REFERENCE_POSE_TOPIC, index_mcap, iter_messages, read_metadata
-from follow.trajectories import RUN_TCP_TOPIC, load_trajectory
+from follow.trajectories import RUN_TCP_TOPIC, arm_peak_tcp_speed_m_s, load_trajectory
 from tests.conftest import REPO, run_cli, run_follow
 from tests.fake_ur.harness import FakeUR, free_loopback, wait_for
 from tests.fake_ur.plant import fk_ur5
@@ -225,6 +225,9 @@ def test_replay_on_a_robot_over_rtde(tmp_path: Path) -> None:
     # delay, so the nominal 35 ms is predicted over: 2–3.5 mm here (the replay of the whole lissajous on the 35 ms
     # simulated arm: 3.2 mm); an arm that did not follow would be off by the lissajous' centimetres
     assert np.linalg.norm(np.ptp(tcp.p_m, axis=0)) > 0.002 and ev.rmse_3d_mm < 5.0, ev.to_dict()
+    # the lagging controller's arm stayed under the TCP speed cap (its own joint speeds, in the controller's clock)
+    peak = arm_peak_tcp_speed_m_s(run)
+    assert peak is not None and 0.0 < peak <= 1.02 * 0.25, peak
 
 
 def test_record_with_a_reference_robot_and_evaluate_against_it(tmp_path: Path) -> None:

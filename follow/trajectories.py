@@ -12,7 +12,7 @@ import numpy as np
 from follow import rosmsg
 from follow.errors import RecordingError
 from follow.evaluate import Trajectory
-from follow.recording import REFERENCE_POSE_TOPIC, index_mcap, iter_messages
+from follow.recording import MCAP_MAGIC, REFERENCE_POSE_TOPIC, index_mcap, iter_messages
 
 RUN_TCP_TOPIC = "/follow/tcp_pose"
 
@@ -96,12 +96,19 @@ def _read_bag(path: Path, topic: str | None) -> Trajectory:
     return _poses(path, chosen, (msg for *_, msg in bag.messages({chosen})))
 
 
+def _is_mcap(path: Path) -> bool:
+    """Whether ``path`` is a file that starts with MCAP's magic bytes."""
+    if not path.is_file():
+        return False
+    with open(path, "rb") as f:
+        return f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+
+
 def load_joint_commands(run: str | Path, topic: str = "/follow/joint_command") -> tuple[np.ndarray, np.ndarray] | None:
     """Time stamps (N,) s and joint positions (N, 6) rad of a run's commands; None when the run has none."""
     p = Path(run)
-    with open(p, "rb") as f:
-        if f.read(8) != b"\x89MCAP0\r\n":
-            return None
+    if not _is_mcap(p):
+        return None
     if index_mcap(p).topics.get(topic) != rosmsg.JOINT_STATE:
         return None
     ts, qs = [], []
@@ -117,11 +124,8 @@ def load_arm_delay_ms(run: str | Path) -> float | None:
     from follow.runlog import TIMING_TOPIC
 
     p = Path(run)
-    if not p.is_file():
+    if not _is_mcap(p):
         return None
-    with open(p, "rb") as f:
-        if f.read(8) != b"\x89MCAP0\r\n":
-            return None
     if TIMING_TOPIC not in index_mcap(p).topics:
         return None
     found: float | None = None
@@ -143,11 +147,8 @@ def arm_peak_tcp_speed_m_s(run: str | Path, topic: str = "/follow/joint_states")
     from follow.recording import profile_yaml_of
 
     p = Path(run)
-    if not p.is_file():
+    if not _is_mcap(p):
         return None
-    with open(p, "rb") as f:
-        if f.read(8) != b"\x89MCAP0\r\n":
-            return None
     if index_mcap(p).topics.get(topic) != rosmsg.JOINT_STATE:
         return None
     name = "UR5"

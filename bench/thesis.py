@@ -19,10 +19,10 @@ from rich.console import Console
 from rich.table import Table
 
 from follow.engine import replay
-from follow.evaluate import evaluate, joint_smoothness, peak_speed_m_s
+from follow.evaluate import evaluate, joint_smoothness
 from follow.profile import load_profile
 from follow.record import record
-from follow.trajectories import RUN_TCP_TOPIC, load_joint_commands, load_trajectory
+from follow.trajectories import RUN_TCP_TOPIC, load_joint_commands, load_trajectory, run_peak_tcp_speed_m_s
 
 RUNS: dict[str, tuple[str, list[str]]] = {
     "robust perception + cartesian j=1.7": ("robust", ["planner.type=cartesian", "planner.jump_threshold=1.7"]),
@@ -84,7 +84,7 @@ def arm_table(tmp: Path) -> None:
             s = replay(load_profile("robust", overrides), rec, run, force=True)
             tcp = load_trajectory(run, RUN_TCP_TOPIC)
             ev = evaluate(reference, tcp)
-            peak = peak_speed_m_s(tcp)
+            peak = run_peak_tcp_speed_m_s(run, tcp)
             table.add_row(scene, arm, *(f"{a.accuracy_pct:.2f}" if a.accuracy_pct is not None else "n/a" for a in ev.axes),
                           f"{ev.rmse_3d_mm:.2f}", f"{ev.lag_s * 1e3:.1f}" if ev.lag_s is not None else "n/a",
                           f"{peak:.3f}" if peak is not None else "n/a",

@@ -166,13 +166,13 @@ def evaluate_cmd(
     as_json: JsonOpt = False,
 ) -> None:
     """Per-axis accuracy (100 − MAPE, thesis Eq. 4.2), RMSE, p95/max error (mm) and lag (s)."""
-    from follow.evaluate import ASSOCIATIONS, evaluate, joint_smoothness, peak_speed_m_s
+    from follow.evaluate import ASSOCIATIONS, evaluate, joint_smoothness
     from follow.trajectories import (
         RUN_TCP_TOPIC,
-        arm_peak_tcp_speed_m_s,
         load_arm_delay_ms,
         load_joint_commands,
         load_trajectory,
+        run_peak_tcp_speed_m_s,
     )
 
     ref = load_trajectory(reference, ref_topic)
@@ -184,9 +184,7 @@ def evaluate_cmd(
     ev = evaluate(ref, robot, max_lag_s=max_lag, association=associate, max_diff_s=max_diff)
     commands = load_joint_commands(run)
     smooth = joint_smoothness(*commands) if commands is not None else None
-    arm_peak = arm_peak_tcp_speed_m_s(run)  # the arm's own |J q̇|; a plain trajectory file: its chord speed
-    arm = {"arm_delay_ms": load_arm_delay_ms(run),
-           "peak_tcp_speed_m_s": arm_peak if arm_peak is not None else peak_speed_m_s(robot)}
+    arm = {"arm_delay_ms": load_arm_delay_ms(run), "peak_tcp_speed_m_s": run_peak_tcp_speed_m_s(run, robot)}
     if plot is not None:
         from follow.plots import plot_axes
 

@@ -10,11 +10,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from follow.engine import SessionSummary, replay
-from follow.evaluate import Evaluation, evaluate, peak_speed_m_s
+from follow.evaluate import Evaluation, evaluate
 from follow.plots import plot_axes
 from follow.profile import load_profile
 from follow.record import RecordSummary, record
-from follow.trajectories import RUN_TCP_TOPIC, load_trajectory
+from follow.trajectories import RUN_TCP_TOPIC, load_trajectory, run_peak_tcp_speed_m_s
 
 IDEAL_ARM = ["robot.sim_plant=ideal", "robot.sim_latency_s=0"]
 # run name → (profile, overrides)
@@ -57,6 +57,6 @@ def run_demo(out_dir: str | Path, runs: dict[str, tuple[str, list[str]]] | None 
         robot = load_trajectory(run_path, RUN_TCP_TOPIC)
         ev = evaluate(reference, robot)
         result.evaluations[name] = ev
-        result.peak_tcp_speed_m_s[name] = peak_speed_m_s(robot)
+        result.peak_tcp_speed_m_s[name] = run_peak_tcp_speed_m_s(run_path, robot)
         result.plots[name] = plot_axes(reference, robot, ev, out / f"{scenario}.{name}.png", title=f"{scenario}, {name}")
     return result

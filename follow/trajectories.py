@@ -11,7 +11,7 @@ import numpy as np
 
 from follow import rosmsg
 from follow.errors import RecordingError
-from follow.evaluate import Trajectory
+from follow.evaluate import Trajectory, peak_speed_m_s
 from follow.recording import MCAP_MAGIC, REFERENCE_POSE_TOPIC, index_mcap, iter_messages
 
 RUN_TCP_TOPIC = "/follow/tcp_pose"
@@ -168,6 +168,14 @@ def arm_peak_tcp_speed_m_s(run: str | Path, topic: str = "/follow/joint_states")
         v = float(np.linalg.norm(model.jacobian(q)[:3] @ qd))
         peak = v if peak is None else max(peak, v)
     return peak
+
+
+def run_peak_tcp_speed_m_s(run: str | Path, tcp: Trajectory) -> float | None:
+    """The peak TCP speed (m/s) the safety envelope bounds, the one figure every command reports: the arm's own
+    ``max |J(q) q̇|`` (:func:`arm_peak_tcp_speed_m_s`) when ``run`` has joint states, else the chord speed of its
+    TCP trajectory ``tcp`` (a CSV, TUM file or foreign bag). None with neither."""
+    arm = arm_peak_tcp_speed_m_s(run)
+    return arm if arm is not None else peak_speed_m_s(tcp)
 
 
 def load_trajectory(path: str | Path, topic: str | None = None) -> Trajectory:

@@ -56,9 +56,9 @@ def run_unit(task: UnitTask) -> dict[str, float | int | None]:
     measured perception / total compute times (ms) and replay wall time (s). Raises whatever the replay raises.
     """
     from follow.engine import replay
-    from follow.evaluate import evaluate, peak_speed_m_s
+    from follow.evaluate import evaluate
     from follow.profile import profile_from_dict
-    from follow.trajectories import RUN_TCP_TOPIC, load_trajectory
+    from follow.trajectories import RUN_TCP_TOPIC, load_trajectory, run_peak_tcp_speed_m_s
 
     profile = profile_from_dict(copy.deepcopy(task.profile))
     with tempfile.TemporaryDirectory(prefix="follow-sweep-") as tmp:
@@ -68,7 +68,7 @@ def run_unit(task: UnitTask) -> dict[str, float | int | None]:
         reference = load_trajectory(task.reference) if task.reference else load_trajectory(task.recording, task.ref_topic)
         robot = load_trajectory(run, RUN_TCP_TOPIC)
         ev = evaluate(reference, robot)
-        peak = peak_speed_m_s(robot)
+        peak = run_peak_tcp_speed_m_s(run, robot)
     perception = summary.stage_stats.get("perception")
     total = summary.stage_stats.get("total")
     return {

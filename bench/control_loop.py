@@ -1,6 +1,6 @@
 """Control-loop period at 500 Hz against the fake UR controller, with a CPU-heavy 30 Hz "perception" thread.
 
-Runs the real ur_rtde client through ``follow.robots.rtde`` inside :class:`follow.control_loop.ControlLoop`, once in
+Runs the real ur_rtde client through ``follow.robots.rtde`` inside :class:`follow.live.control.ControlLoop`, once in
 its own process (the default) and once as a thread of the perception process, and prints median / p99 / max period,
 p99 jitter and missed cycles for each. ``python -m bench.control_loop [--quick] [--seconds S]`` (30 s each; quick 5 s).
 """
@@ -19,7 +19,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from follow.control_loop import ControlLoop, LoopLog, LoopSpec
+from follow.live.control import ControlLoop, LoopLog, LoopSpec
 from follow.profile import RobotConfig
 from follow.robots import open_robot
 from tests.fake_ur.harness import FakeUR, offset_planner, pass_envelope

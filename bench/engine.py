@@ -14,9 +14,9 @@ from rich.console import Console
 from rich.table import Table
 
 from follow.cameras.synthetic import render_frame
-from follow.engine import EngineCore
 from follow.profile import CameraConfig, load_profile
 from follow.robots.sim import SimRobot
+from follow.sessions.engine import EngineCore
 
 PROFILES = ("raw", "vg", "vg_sor", "vg_ror_sor", "robust")
 THESIS_TOTAL_LATENCY_MS = 140.0

@@ -1,6 +1,6 @@
 """The live loop (`follow follow`) at 500 Hz with the robust profile's perception at 30 Hz.
 
-Runs :func:`follow.live.run_live` — capture thread, perception and run logging in this process, the control loop in
+Runs :func:`follow.live.session.run_live` — capture thread, perception and run logging in this process, the control loop in
 its own process — on the real-time simulator and on the real ur_rtde client against the fake UR controller, and,
 for comparison, with the loop as a thread of this process. Prints median / p99 / max control period, p99 |jitter|,
 missed and late cycles, the camera rate, perception and capture → goal latency, and how fast the stop went out after
@@ -34,7 +34,7 @@ from rich.console import Console
 from rich.table import Table
 
 from follow.errors import FollowError
-from follow.live import LiveSummary, run_live, summary_of
+from follow.live.session import LiveSummary, run_live, summary_of
 from follow.profile import load_profile
 from tests.fake_ur.harness import FakeUR
 

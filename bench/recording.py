@@ -24,19 +24,16 @@ from mcap.writer import CompressionType, Writer
 from rich.console import Console
 from rich.table import Table
 
-from follow import depth_codecs, rosmsg
 from follow.cameras.scenarios import get_scenario
 from follow.cameras.scene import render_depth_m
 from follow.cameras.synthetic import render_frame
-from follow.color_images import write_color
+from follow.formats import depth_codecs, rosmsg
+from follow.formats.color_images import write_color
+from follow.formats.mcap_recorder import McapRecorder
+from follow.formats.mcap_writer import DEFAULT_COMPRESSION_LEVEL, chunk_compression_for
+from follow.formats.topics import compressed_depth_topic
 from follow.frames import DepthFrame
 from follow.profile import CameraConfig
-from follow.recording import (
-    DEFAULT_COMPRESSION_LEVEL,
-    McapRecorder,
-    chunk_compression_for,
-    compressed_depth_topic,
-)
 
 FRAMES = 90  # 3 s at 30 Hz
 TARGET_CPU_MS, TARGET_KB = 2.0, 150.0  # issue 6: per frame

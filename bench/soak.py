@@ -1,7 +1,7 @@
 """Soak benchmark: a long synthetic session replayed twice on the simulated robot with the ``robust`` profile.
 
 Records ``--duration`` seconds (default 600 s, ≈ 18,000 frames; ``--quick``: 60 s) of the ``lissajous`` scenario to a
-temporary MCAP (after checking the free disk space), replays it twice (:func:`follow.engine.replay`), and prints:
+temporary MCAP (after checking the free disk space), replays it twice (:func:`follow.sessions.engine.replay`), and prints:
 
 - memory: the process's resident set size (RSS, MiB) sampled every 30 frames of each replay, its peak, its value
   after the first minute and at the end, and the growth rate fitted over the replay (MiB per minute);
@@ -30,11 +30,11 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from follow.engine import SessionSummary, replay
+from follow.formats.mcap_reader import iter_messages
+from follow.formats.runlog import TCP_TOPIC, TIMING_TOPIC
 from follow.profile import load_profile
-from follow.record import BYTES_PER_FRAME_ESTIMATE, record
-from follow.recording import iter_messages
-from follow.runlog import TCP_TOPIC, TIMING_TOPIC
+from follow.sessions.engine import SessionSummary, replay
+from follow.sessions.record import BYTES_PER_FRAME_ESTIMATE, record
 
 RUN_BYTES_PER_SECOND = 400_000  # a run logs three messages per 2 ms control cycle, with margin
 SAMPLE_EVERY_FRAMES = 30

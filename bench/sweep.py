@@ -72,7 +72,7 @@ def _overhead(executor: Any) -> float:
 def main() -> None:
     """Print replays per minute and per-task overhead of each executor."""
     from follow.profile import load_profile
-    from follow.record import record
+    from follow.sessions.record import record
     from follow.sweep import DaskCluster, LocalPool, SweepSpec, parse_grid
     from follow.sweep.core import build_tasks
     from follow.sweep.spec import freeze

@@ -18,11 +18,11 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from follow.engine import replay
 from follow.evaluate import evaluate, joint_smoothness
+from follow.formats.trajectories import RUN_TCP_TOPIC, load_joint_commands, load_trajectory, run_peak_tcp_speed_m_s
 from follow.profile import load_profile
-from follow.record import record
-from follow.trajectories import RUN_TCP_TOPIC, load_joint_commands, load_trajectory, run_peak_tcp_speed_m_s
+from follow.sessions.engine import replay
+from follow.sessions.record import record
 
 RUNS: dict[str, tuple[str, list[str]]] = {
     "robust perception + cartesian j=1.7": ("robust", ["planner.type=cartesian", "planner.jump_threshold=1.7"]),

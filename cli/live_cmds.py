@@ -16,7 +16,7 @@ from cli.options import ForceOpt, JsonOpt, ProfileOpt, SetOpt, resolve_profile
 from cli.render import arm_delay_warning, console, err_console, print_json, session_table
 
 if TYPE_CHECKING:
-    from follow.live import LiveStatus, LiveSummary
+    from follow.live.session import LiveStatus, LiveSummary
 
 SAFETY_MODES = {1: "normal", 2: "reduced", 3: "protective stop", 5: "safeguard stop", 6: "system e-stop",
                 7: "robot e-stop", 9: "fault"}
@@ -117,7 +117,7 @@ def follow_cmd(
 
     Ctrl-C, the duration, target loss, the end of a recording, a robot fault or an error all end in a controlled stop (servoStop/stopJ) and a clean disconnect.
     """  # noqa: E501 - typer shows each docstring line as is
-    from follow.live import parse_camera, parse_robot, run_live
+    from follow.live.session import parse_camera, parse_robot, run_live
 
     extra = [*parse_camera(camera), *parse_robot(robot)]
     if scenario is not None:

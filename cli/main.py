@@ -72,8 +72,8 @@ def record_cmd(
     """Record a camera session to ROS 2 MCAP (+ OUT.ref.csv, the reference TCP path, for synthetic cameras)."""
     from contextlib import nullcontext
 
-    from follow.record import record
-    from follow.reference_robot import open_reference_robot
+    from follow.sessions.record import record
+    from follow.sessions.reference_robot import open_reference_robot
 
     extra = [f"camera.type={camera}"]
     if scenario is not None:
@@ -120,12 +120,12 @@ def replay_cmd(
     as_json: JsonOpt = False,
 ) -> None:
     """Send every frame through perception → mapping → planner → simulated UR5; write a run MCAP."""
-    from follow.engine import replay
+    from follow.sessions.engine import replay
 
     extra = [f"run.rate={rate}"] if rate is not None else []
     if robot != "sim":
         from cli.live_cmds import finish, live_panel
-        from follow.live import parse_robot, replay_live
+        from follow.live.session import parse_robot, replay_live
 
         prof = resolve_profile(profile, overrides, [*extra, *parse_robot(robot)])
         with live_panel(not as_json) as status:
@@ -167,7 +167,7 @@ def evaluate_cmd(
 ) -> None:
     """Per-axis accuracy (100 − MAPE, thesis Eq. 4.2), RMSE, p95/max error (mm) and lag (s)."""
     from follow.evaluate import ASSOCIATIONS, evaluate, joint_smoothness
-    from follow.trajectories import (
+    from follow.formats.trajectories import (
         RUN_TCP_TOPIC,
         load_arm_delay_ms,
         load_joint_commands,
@@ -186,7 +186,7 @@ def evaluate_cmd(
     smooth = joint_smoothness(*commands) if commands is not None else None
     arm = {"arm_delay_ms": load_arm_delay_ms(run), "peak_tcp_speed_m_s": run_peak_tcp_speed_m_s(run, robot)}
     if plot is not None:
-        from follow.plots import plot_axes
+        from follow.sessions.plots import plot_axes
 
         plot_axes(ref, robot, ev, plot, title=run.name)
     if as_json:
@@ -219,7 +219,7 @@ def demo_cmd(
 ) -> None:
     """Record a synthetic session, replay it on the simulated UR5 with servoJ's 35 ms delay (vg_sor, robust) and on
     the ideal arm (robust), evaluate, plot."""
-    from follow.demo import run_demo
+    from follow.sessions.demo import run_demo
 
     with staged_progress(not as_json) as stage:
         result = run_demo(out, scenario=scenario, progress=stage)

@@ -13,7 +13,7 @@ from cli.options import ForceOpt, JsonOpt, ProfileOpt, SetOpt, resolve_profile
 from cli.render import console, err_console, print_json
 
 if TYPE_CHECKING:
-    from follow.inspect_tools import FilterSummary, ImageIntrinsics
+    from follow.sessions.inspect import FilterSummary, ImageIntrinsics
 
 InputArg = Annotated[Path, typer.Argument(help="A .pcd cloud, a depth image (.png .tif .tiff .pgm .npy) or an .mcap "
                                                "recording.")]
@@ -39,7 +39,7 @@ DEFAULT_PROFILE = "robust"
 
 def _intrinsics(fx: float | None, fy: float | None, cx: float | None, cy: float | None,
                 depth_unit: float | None) -> ImageIntrinsics:
-    from follow.inspect_tools import ImageIntrinsics
+    from follow.sessions.inspect import ImageIntrinsics
 
     return ImageIntrinsics(fx=fx, fy=fy, cx=cx, cy=cy, depth_unit_m=depth_unit)
 
@@ -98,7 +98,7 @@ def filter_cmd(
     With --voxel/--sor/--ror/--crop and no --profile only those filters run, on the whole cloud (the exact backend),
     as PCL's pcl_voxel_grid / pcl_outlier_removal do; with --profile they change that profile's stages.
     """
-    from follow.inspect_tools import filter_input, filter_overrides
+    from follow.sessions.inspect import filter_input, filter_overrides
 
     extra, pcl_style = filter_overrides(profile_given=profile is not None, voxel=voxel, sor=sor, ror=ror, crop=crop,
                                         backend=backend, nearest=nearest)
@@ -149,7 +149,7 @@ def view_cmd(
     as_json: JsonOpt = False,
 ) -> None:
     """Draw one depth frame with the raw nearest pixel and the profile's chosen target marked."""
-    from follow.inspect_tools import stage_overrides, view_input
+    from follow.sessions.inspect import stage_overrides, view_input
 
     extra = stage_overrides(voxel=voxel, sor=sor, ror=ror, crop=crop, backend=backend, nearest=nearest)
     prof = resolve_profile(profile, [*extra, *(overrides or [])])

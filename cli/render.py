@@ -11,8 +11,8 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from follow.engine import SessionSummary
 from follow.evaluate import Evaluation
+from follow.sessions.engine import SessionSummary
 
 console = Console(stderr=False)
 err_console = Console(stderr=True)

@@ -260,7 +260,7 @@ def evaluate(reference: Trajectory, robot: Trajectory, max_lag_s: float = 1.0, *
 
 def peak_speed_m_s(trajectory: Trajectory) -> float | None:
     """The highest speed (m/s) between consecutive samples of ``trajectory`` (the chord over each interval); None
-    with fewer than two samples. For a run, report :func:`follow.trajectories.run_peak_tcp_speed_m_s` instead (the
+    with fewer than two samples. For a run, report :func:`follow.formats.trajectories.run_peak_tcp_speed_m_s` instead (the
     arm's own ``|J q̇|``; host-stamped poses of a live run make chords look faster than the arm moved)."""
     if len(trajectory.t_s) < 2:
         return None

@@ -24,11 +24,11 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     import numpy as np
 
     from follow.cameras.synthetic import render_frame
-    from follow.engine import EngineCore
     from follow.frames import CameraInfo
-    from follow.live_loop import live_envelope, live_planner
+    from follow.live.loop import live_envelope, live_planner
     from follow.profile import load_profile
     from follow.robots.sim import SimRobot
+    from follow.sessions.engine import EngineCore
 
     profile = load_profile("robust")
     robot = SimRobot(profile.robot)

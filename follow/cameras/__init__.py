@@ -33,7 +33,7 @@ def open_camera(config: CameraConfig) -> Camera:
 
 def recorded_type(path: str) -> Literal["bag", "mcap"]:
     """The camera type that plays ``path``: "bag" for a ROS 1 / ROS 2 bag, else "mcap" (which names what is wrong)."""
-    from follow.importers.detect import bag_kind
+    from follow.formats.detect import bag_kind
 
     return "bag" if bag_kind(path) is not None else "mcap"
 

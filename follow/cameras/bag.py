@@ -12,10 +12,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from follow.errors import ConfigError, RecordingError
+from follow.formats.detect import bag_kind
 from follow.frames import CameraInfo, DepthFrame
 from follow.importers import normalised_frame, open_source
 from follow.importers.base import DepthSource, ImportOptions, MissingIntrinsicsError
-from follow.importers.detect import bag_kind
 from follow.profile import CameraConfig
 
 

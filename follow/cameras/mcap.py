@@ -5,9 +5,9 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 from follow.errors import ConfigError
+from follow.formats.mcap_reader import RecordingReader
 from follow.frames import CameraInfo, DepthFrame
 from follow.profile import CameraConfig
-from follow.recording import RecordingReader
 
 
 class McapCamera:

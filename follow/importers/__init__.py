@@ -13,12 +13,14 @@ from pathlib import Path
 import numpy as np
 
 from follow.errors import RecordingError
+from follow.formats.detect import KINDS, detect_kind
+from follow.formats.mcap_recorder import McapRecorder, session_metadata
+from follow.formats.mcap_writer import chunk_compression_for
+from follow.formats.preflight import check_writable
 from follow.frames import DepthFrame
 from follow.importers.base import DepthSource, ImportOptions, ImportSummary
-from follow.importers.detect import KINDS, detect_kind
 from follow.importers.intrinsics import Intrinsics, load_intrinsics
 from follow.importers.pointcloud import as_millimetres_if_exact
-from follow.recording import McapRecorder, check_writable, chunk_compression_for, session_metadata
 
 Progress = Callable[[int, int], None]
 

@@ -30,7 +30,7 @@ class ImportOptions:
         depth_encoding: how image files store depth: ``plain`` counts, or ``sun`` (SUN RGB-D's PNGs, whose 16 bits
             are rotated: millimetres = (d >> 3) | (d << 13)).
         depth_format: how the recording stores depth: ``raw`` (sensor_msgs/Image) or ``rvl`` (lossless
-            compressedDepth, millimetre depth only; see :meth:`follow.recording.McapRecorder.write_depth`).
+            compressedDepth, millimetre depth only; see :meth:`follow.formats.mcap_recorder.McapRecorder.write_depth`).
     """
 
     depth_topic: str | None = None

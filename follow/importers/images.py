@@ -17,14 +17,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from follow.errors import ConfigError, RecordingError
+from follow.formats.detect import IMAGE_SUFFIXES, LIST_SUFFIXES
 from follow.frames import CameraInfo, DepthFrame
 from follow.importers.base import ImportOptions
 from follow.importers.intrinsics import Intrinsics, load_intrinsics
 
 log = logging.getLogger(__name__)
 
-IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".pgm", ".npy")
-LIST_SUFFIXES = (".txt", ".match", ".csv")
 TUM_DEPTH_UNIT_M = 1.0 / 5000.0  # the TUM RGB-D benchmark's depth PNGs: 5000 counts per metre
 ASSUMED_RATE_HZ = 30.0
 _GRABBER_STAMP = re.compile(r"(\d{8}T\d{6}(?:\.\d+)?)")

@@ -6,12 +6,12 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from follow.errors import RecordingError
+from follow.formats.pcd import read_pcd
 from follow.frames import DepthFrame
 from follow.importers.base import ImportOptions
 from follow.importers.images import _stamp_from_name
 from follow.importers.intrinsics import Intrinsics, load_intrinsics
 from follow.importers.pointcloud import CloudError, as_millimetres_if_exact, cloud_to_depth
-from follow.pcd import read_pcd
 
 
 class PcdFrame:

@@ -189,7 +189,7 @@ def reference_for(recording: Path, ref_topic: str | None) -> Path | None:
 
 def check_recordings(spec: SweepSpec) -> None:
     """Refuse up front a recording that is missing or has no reference, in one line naming the fix."""
-    from follow.trajectories import load_trajectory
+    from follow.formats.trajectories import load_trajectory
 
     for rec_text in spec.recordings:
         rec = Path(rec_text)

@@ -55,10 +55,10 @@ def run_unit(task: UnitTask) -> dict[str, float | int | None]:
     arm's measured peak TCP speed (m/s), the identified command → motion delay (ms), frames and targets, and the
     measured perception / total compute times (ms) and replay wall time (s). Raises whatever the replay raises.
     """
-    from follow.engine import replay
     from follow.evaluate import evaluate
+    from follow.formats.trajectories import RUN_TCP_TOPIC, load_trajectory, run_peak_tcp_speed_m_s
     from follow.profile import profile_from_dict
-    from follow.trajectories import RUN_TCP_TOPIC, load_trajectory, run_peak_tcp_speed_m_s
+    from follow.sessions.engine import replay
 
     profile = profile_from_dict(copy.deepcopy(task.profile))
     with tempfile.TemporaryDirectory(prefix="follow-sweep-") as tmp:

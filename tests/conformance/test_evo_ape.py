@@ -9,7 +9,7 @@ from __future__ import annotations
 import pytest
 
 from follow.evaluate import evaluate, nearest_pairs
-from follow.trajectories import load_trajectory
+from follow.formats.trajectories import load_trajectory
 from tests.conftest import run_cli_json, shared_data
 
 # evo 1.38.1, metres: pairs, rmse, mean, median, std, min, max

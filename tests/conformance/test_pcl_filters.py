@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from follow.formats.pcd import read_pcd
 from follow.frames import CameraInfo, DepthFrame, depth_to_points
-from follow.pcd import read_pcd
 from follow.perception.outliers import radius_outlier_mask, statistical_outlier_mask
 from follow.perception.voxel import FilterLimits, voxel_grid
 

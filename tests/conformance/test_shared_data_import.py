@@ -11,10 +11,10 @@ import pytest
 from PIL import Image
 
 from follow.errors import FollowError
+from follow.formats.mcap_reader import open_recording
+from follow.formats.pcd import read_pcd
 from follow.frames import depth_to_points
 from follow.importers import import_source
-from follow.pcd import read_pcd
-from follow.recording import open_recording
 from tests.conftest import run_cli_json, run_follow, shared_data
 
 SR305 = {"fx": 476.007, "cx": 313.683, "cy": 242.755, "unit_m": 0.000125}
@@ -132,8 +132,8 @@ def test_other_real_depth_files_import_or_refuse_cleanly(tmp_path: Path) -> None
 
 
 def test_sun_rgbd_bit_rotated_depth_imports_as_millimetres(tmp_path: Path) -> None:
+    from follow.formats.mcap_reader import open_recording
     from follow.importers.images import read_depth_image, unrotate_sun_depth
-    from follow.recording import open_recording
 
     sun = shared_data("rgbd", "open3d_testdata", "RGBD", "other_formats", "SUN_depth.png")
     raw = read_depth_image(sun)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from follow.recording import open_recording
+from follow.formats.mcap_reader import open_recording
 from tests.conftest import run_cli_json
 
 pytestmark = [

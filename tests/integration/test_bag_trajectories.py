@@ -10,7 +10,7 @@ import pytest
 
 from follow.errors import RecordingError
 from follow.evaluate import Trajectory
-from follow.trajectories import load_trajectory, write_csv
+from follow.formats.trajectories import load_trajectory, write_csv
 from tests.conftest import run_cli_json, run_follow, shared_data
 
 T0_S = 1_528_000_000.0

@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from follow import depth_codecs, rosmsg
 from follow.cameras.synthetic import render_frame
 from follow.errors import ConfigError
+from follow.formats import depth_codecs, rosmsg
+from follow.formats.mcap_reader import index_mcap, iter_messages, open_recording
+from follow.formats.mcap_recorder import McapRecorder
 from follow.frames import DepthFrame
 from follow.profile import CameraConfig
-from follow.recording import McapRecorder, index_mcap, iter_messages, open_recording
 from tests.conftest import run_cli, run_cli_json, run_follow
 
 DEPTH = "/kinect2/sd/image_depth_rect"
@@ -251,7 +252,7 @@ def test_ros1_bag_with_compressed_depth_png_imports(tmp_path: Path) -> None:
 @pytest.mark.parametrize("depth_format", ["raw", "rvl"])
 def test_every_replayed_frame_carries_its_true_fingertip(tmp_path: Path, depth_format: str) -> None:
     from follow.cameras.scenarios import get_scenario
-    from follow.recording import open_recording
+    from follow.formats.mcap_reader import open_recording
 
     rec = tmp_path / f"{depth_format}.mcap"
     run_cli("record", "--scenario", "lissajous", "--duration", "1", "--depth-format", depth_format, "-o", str(rec))

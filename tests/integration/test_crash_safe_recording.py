@@ -16,10 +16,12 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
 from follow.errors import RecordingError
+from follow.formats.mcap_reader import index_mcap
+from follow.formats.mcap_recorder import McapRecorder
+from follow.formats.preflight import check_free_space
 from follow.frames import CameraInfo, DepthFrame
 from follow.profile import CameraConfig, Profile
-from follow.record import RealtimePacer, record
-from follow.recording import McapRecorder, check_free_space, index_mcap
+from follow.sessions.record import RealtimePacer, record
 from tests.conftest import REPO, run_follow
 
 DEPTH_TOPIC = "/kinect2/sd/image_depth_rect"

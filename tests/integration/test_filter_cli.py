@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from follow.pcd import read_pcd, write_pcd
+from follow.formats.pcd import read_pcd, write_pcd
 from follow.perception.cloud import crop_depth
 from follow.perception.outliers import radius_outlier_mask, statistical_outlier_mask
 from follow.perception.voxel import voxel_grid

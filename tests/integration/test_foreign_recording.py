@@ -9,9 +9,9 @@ import pytest
 from mcap_ros2.writer import Writer
 
 from follow.cameras.synthetic import render_frame
+from follow.formats.mcap_reader import iter_messages
+from follow.formats.rosmsg import CAMERA_INFO, IMAGE, msgdef
 from follow.profile import CameraConfig
-from follow.recording import iter_messages
-from follow.rosmsg import CAMERA_INFO, IMAGE, msgdef
 from tests.conftest import run_cli_json, run_follow
 
 EPOCH_S = 1_765_000_000.0
@@ -83,7 +83,7 @@ def test_several_depth_topics_need_depth_topic(tmp_path: Path) -> None:
 
 
 def test_mcap_without_depth_names_its_topics(tmp_path: Path) -> None:
-    from follow.recording import McapRecorder
+    from follow.formats.mcap_recorder import McapRecorder
 
     path = tmp_path / "poses.mcap"
     with McapRecorder(path) as rec:

@@ -10,9 +10,9 @@ import pytest
 from PIL import Image
 
 from follow.cameras.synthetic import render_frame
+from follow.formats.mcap_reader import index_mcap, open_recording
 from follow.frames import CameraInfo, depth_to_points
 from follow.profile import CameraConfig
-from follow.recording import index_mcap, open_recording
 from tests.conftest import run_cli_json, run_follow
 
 N_FRAMES = 4

@@ -21,10 +21,11 @@ import pytest
 
 from follow.cameras.scenarios import get_scenario
 from follow.evaluate import Trajectory, evaluate
+from follow.formats.mcap_reader import index_mcap, iter_messages, read_metadata
+from follow.formats.topics import REFERENCE_POSE_TOPIC
+from follow.formats.trajectories import RUN_TCP_TOPIC, arm_peak_tcp_speed_m_s, load_trajectory
 from follow.mapping import reference_positions
 from follow.profile import load_profile
-from follow.recording import REFERENCE_POSE_TOPIC, index_mcap, iter_messages, read_metadata
-from follow.trajectories import RUN_TCP_TOPIC, arm_peak_tcp_speed_m_s, load_trajectory
 from tests.conftest import REPO, run_cli, run_follow
 from tests.fake_ur.harness import FakeUR, free_loopback, wait_for
 from tests.fake_ur.plant import fk_ur5

@@ -10,14 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from follow.control_loop import COL, WIDTH, _quat_xyzw
 from follow.errors import ConfigError
+from follow.formats.mcap_reader import index_mcap
 from follow.frames import CameraInfo, DepthFrame
-from follow.live import parse_camera, parse_robot, quat_to_matrix, row_pose, run_live
-from follow.live_capture import LatestFrame
-from follow.live_loop import FreshGoalPlanner, PacedSimRobot, robot_at_rate
+from follow.live.capture import LatestFrame
+from follow.live.control import COL, WIDTH, _quat_xyzw
+from follow.live.loop import FreshGoalPlanner, PacedSimRobot, robot_at_rate
+from follow.live.session import parse_camera, parse_robot, quat_to_matrix, row_pose, run_live
 from follow.profile import RobotConfig, load_profile
-from follow.recording import index_mcap
 
 
 def test_paced_sim_runs_in_wall_time_and_reports_its_period() -> None:

@@ -10,14 +10,14 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from follow.errors import ConfigError, FollowError, RecordingError
+from follow.formats.mcap_reader import open_recording
+from follow.formats.pcd import read_pcd
 from follow.frames import CameraInfo, depth_to_points
-from follow.pcd import read_pcd
 from follow.perception.cloud import crop_depth
 from follow.perception.outliers import statistical_outlier_mask
 from follow.perception.voxel import voxel_grid
 from follow.profile import load_profile
-from follow.record import record
-from follow.recording import open_recording
+from follow.sessions.record import record
 from tests.conftest import run_cli, run_cli_json, run_follow, shared_data
 
 
@@ -112,7 +112,7 @@ def test_organized_pcd_gets_fitted_intrinsics_and_a_view(tmp_path: Path) -> None
     pcd = shared_data("pcl", "frame_20121214T142255.814212.pcd")
     s = run_cli_json("view", str(pcd), "-o", str(tmp_path / "v.png"), "--crop", "0.4,3.0")
     assert s["target_px"] is not None and s["raw_nearest_px"] is not None
-    from follow.inspect_tools import fit_pinhole
+    from follow.sessions.inspect import fit_pinhole
 
     info = fit_pinhole(read_pcd(pcd).xyz())
     assert info is not None
@@ -167,7 +167,7 @@ def test_user_errors_are_follow_errors(still: Path, tmp_path: Path) -> None:
 
 
 def test_unorganized_view_and_bad_profile_key_exit_1_with_one_line(tmp_path: Path) -> None:
-    from follow.pcd import write_pcd
+    from follow.formats.pcd import write_pcd
 
     cloud = tmp_path / "u.pcd"
     write_pcd(cloud, np.random.default_rng(0).random((50, 3)).astype(np.float32))

@@ -22,9 +22,9 @@ import pytest
 from mcap.writer import Writer
 
 from cli.main import main
+from follow.formats.mcap_recorder import McapRecorder
+from follow.formats.rosmsg import CAMERA_INFO, IMAGE, POINT_STAMPED, camera_info_msg, image_msg, msgdef, point_msg, serialize
 from follow.frames import CameraInfo, DepthFrame
-from follow.recording import McapRecorder
-from follow.rosmsg import CAMERA_INFO, IMAGE, POINT_STAMPED, camera_info_msg, image_msg, msgdef, point_msg, serialize
 from tests.conftest import SHARED_DATA, run_cli
 
 CALL_BOUND_S = 30

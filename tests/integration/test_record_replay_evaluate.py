@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from follow.recording import index_mcap, iter_messages
+from follow.formats.mcap_reader import index_mcap, iter_messages
 from tests.conftest import run_cli, run_cli_json, run_follow
 
 

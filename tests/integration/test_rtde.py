@@ -18,8 +18,8 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from follow.control_loop import ControlLoop, LoopSpec
 from follow.errors import ConfigError, DeviceError, FollowError, SafetyError
+from follow.live.control import ControlLoop, LoopSpec
 from follow.profile import RobotConfig
 from follow.robots import open_robot
 from follow.robots.rtde import RtdeRobot, open_rtde, parse_host, pose_to_matrix

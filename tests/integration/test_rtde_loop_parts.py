@@ -6,7 +6,7 @@ import multiprocessing as mp
 
 import numpy as np
 
-from follow.control_loop import COL, WIDTH, GoalSlot, LogRing
+from follow.live.control import COL, WIDTH, GoalSlot, LogRing
 
 
 def test_goal_slot_gives_each_goal_once_and_none_for_no_target() -> None:

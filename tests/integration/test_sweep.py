@@ -19,7 +19,7 @@ from typing import Any
 import pytest
 
 from follow.profile import load_profile
-from follow.record import record
+from follow.sessions.record import record
 from follow.sweep.unit import DETERMINISTIC_METRICS
 from tests.conftest import REPO, run_cli, run_cli_json, run_follow
 

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from follow.engine import replay
+from follow.formats.mcap_reader import iter_messages
+from follow.formats.runlog import COMMAND_TOPIC, TCP_TOPIC
 from follow.profile import load_profile
-from follow.recording import iter_messages
-from follow.runlog import COMMAND_TOPIC, TCP_TOPIC
+from follow.sessions.engine import replay
 
 
 def _stream(run: Path, topic: str) -> list[tuple[float, tuple[float, ...]]]:

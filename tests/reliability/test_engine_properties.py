@@ -1,7 +1,7 @@
 """The core safety property, attacked: any frame, any target sequence, any valid profile → every command the engine
 sends stays inside the safety envelope, and the arm comes to rest when targets stop.
 
-The engine step (:class:`follow.engine.EngineCore`: ``on_frame`` then ``on_cycle``) drives a :class:`SimRobot` the
+The engine step (:class:`follow.sessions.engine.EngineCore`: ``on_frame`` then ``on_cycle``) drives a :class:`SimRobot` the
 way ``replay`` does; every command actually sent is checked by :mod:`tests.reliability.envelope_check`, which is
 written from the profile alone. Profiles are drawn inside their validated ranges (and built by the strict loader,
 so an out-of-range draw would fail loudly). ``FOLLOW_FUZZ_EXAMPLES=N`` runs N examples per test.
@@ -22,13 +22,13 @@ from hypothesis import strategies as st
 from hypothesis.control import currently_in_test_context
 
 from follow.cameras.synthetic import render_frame
-from follow.engine import EngineCore
 from follow.frames import CameraInfo, DepthFrame
 from follow.kinematics import model_by_name
 from follow.perception import Detection
 from follow.profile import CameraConfig, Profile, profile_from_dict
 from follow.robots.sim import SimRobot
 from follow.safety import SafetyEnvelope
+from follow.sessions.engine import EngineCore
 from tests.reliability.envelope_check import Promises, first_moving_after, measured_violations, violations
 from tests.reliability.fuzz import fuzz_settings
 
@@ -436,9 +436,9 @@ def test_a_one_dimensional_frame_gives_no_target() -> None:
 
 
 def test_the_run_log_reports_an_event_cleared_only_when_it_ends(tmp_path: Path) -> None:
-    from follow.engine import SafetyLog
-    from follow.recording import iter_messages
-    from follow.runlog import SAFETY_TOPIC, RunLog
+    from follow.formats.mcap_reader import iter_messages
+    from follow.formats.runlog import SAFETY_TOPIC, RunLog
+    from follow.sessions.engine import SafetyLog
 
     profile = profile_from_dict({"planner": {"type": "direct"}})
     envelope = SafetyEnvelope(profile.safety, profile.robot, model_by_name(profile.robot.model))

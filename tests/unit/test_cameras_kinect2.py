@@ -17,8 +17,8 @@ from PIL import Image
 from follow.cameras import open_camera
 from follow.cameras.kinect2 import Kinect2Camera, camera_info_from_ir_params, depth_mm_from_frame
 from follow.errors import ConfigError, DeviceError
+from follow.formats.mcap_reader import index_mcap, iter_messages, open_recording
 from follow.profile import CameraConfig, load_profile
-from follow.recording import index_mcap, iter_messages, open_recording
 from tests.conftest import run_cli_json
 
 W, H = 512, 424

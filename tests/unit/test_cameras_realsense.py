@@ -14,8 +14,9 @@ import pytest
 from follow.cameras import open_camera
 from follow.cameras.realsense import RealSenseCamera, camera_info_from_intrinsics
 from follow.errors import DeviceError, RecordingError
+from follow.formats.mcap_reader import open_recording
+from follow.formats.mcap_recorder import McapRecorder
 from follow.profile import CameraConfig
-from follow.recording import McapRecorder, open_recording
 
 W, H = 640, 480
 SR305_SCALE_M = 0.000125

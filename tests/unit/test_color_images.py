@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from follow.color_images import color_topic_for, jpeg_of_bgrx
+from follow.formats.color_images import color_topic_for, jpeg_of_bgrx
 from follow.profile import CameraConfig
-from follow.record import bytes_per_frame_estimate
+from follow.sessions.record import bytes_per_frame_estimate
 
 
 def test_jpeg_keeps_the_channel_order_of_bgrx() -> None:

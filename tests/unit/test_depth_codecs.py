@@ -1,4 +1,4 @@
-"""RVL and the compressedDepth / png CompressedImage forms (follow.depth_codecs), and the CDR that rosmsg writes
+"""RVL and the compressedDepth / png CompressedImage forms (follow.formats.depth_codecs), and the CDR that rosmsg writes
 directly (byte-identical to rosbags' serialiser)."""
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from follow import depth_codecs as dc
-from follow import rosmsg
 from follow.cameras.synthetic import render_frame
+from follow.formats import depth_codecs as dc
+from follow.formats import rosmsg
 from follow.frames import CameraInfo, DepthFrame
 from follow.profile import CameraConfig
 

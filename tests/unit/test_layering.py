@@ -10,19 +10,17 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# lower number = lower layer; a module may import its own layer or lower
+# lower number = lower layer; a module may import its own layer or lower. Keys are package (or module) prefixes.
 LAYERS: dict[str, int] = {
-    "follow.errors": 0, "follow.frames": 0, "follow.profile": 0,
+    "follow": 0, "follow.errors": 0, "follow.frames": 0, "follow.profile": 0,
+    # the pure core: numpy and the field libraries only
     "follow.perception": 1, "follow.kinematics": 1, "follow.mapping": 1, "follow.safety": 1, "follow.evaluate": 1,
-    "follow.smoothing": 1, "follow.depth_codecs": 1, "follow.servoj": 1, "follow.latency": 1, "follow.lead_guard": 1,
+    "follow.smoothing": 1, "follow.servoj": 1, "follow.latency": 1, "follow.lead_guard": 1, "follow.geometry": 1,
     "follow.planning": 2,
-    "follow.cameras": 3, "follow.robots": 3, "follow.recording": 3, "follow.rosmsg": 3, "follow.trajectories": 3,
-    "follow.runlog": 3, "follow.pcd": 3, "follow.importers": 3, "follow.plots": 3, "follow.reference_robot": 3,
-    "follow.realtime": 3, "follow.color_images": 3, "follow.pacing": 3,
-    "follow.engine": 4, "follow.record": 4, "follow.demo": 4, "follow.live": 4, "follow.live_loop": 4, "follow.live_capture": 4,
-    "follow.control_loop": 4,
-    "follow.inspect_tools": 4, "follow.sweep": 4,
-    "cli": 5,
+    "follow.formats": 3, "follow.pacing": 3,
+    "follow.cameras": 4, "follow.robots": 4, "follow.importers": 4,
+    "follow.sessions": 5, "follow.live": 5, "follow.sweep": 5,
+    "cli": 6,
 }
 PURE_LAYER = 1
 IMPURE_MODULES = {"time", "socket", "threading", "os", "pathlib", "subprocess", "multiprocessing", "asyncio", "io",
@@ -30,12 +28,10 @@ IMPURE_MODULES = {"time", "socket", "threading", "os", "pathlib", "subprocess", 
 
 
 def _layer(module: str) -> int | None:
-    if module == "follow":
-        return 0  # the package itself holds only its version
+    """The layer of ``module``: that of its longest prefix in :data:`LAYERS` (``follow`` itself holds only its
+    version); None for a module outside the project."""
     parts = module.split(".")
     for n in range(len(parts), 0, -1):
-        if n == 1 and parts[0] == "follow":
-            break
         key = ".".join(parts[:n])
         if key in LAYERS:
             return LAYERS[key]
@@ -50,15 +46,31 @@ def _module_name(path: Path) -> str:
     return ".".join(parts)
 
 
-def _imports(path: Path) -> list[str]:
+def _imports(path: Path, module: str) -> list[str]:
+    """Every module ``path`` imports, in each form: ``import a.b``, ``from a.b import c`` (``a.b.c`` when ``c`` is a
+    module of the project, so ``from follow import rosmsg`` counts as ``follow.rosmsg``) and relative imports."""
     tree = ast.parse(path.read_text(encoding="utf-8"))
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     names: list[str] = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             names += [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.append(node.module)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                base = ".".join([*anchor, base] if base else anchor)
+            names.append(base)
+            for a in node.names:
+                sub = f"{base}.{a.name}"
+                if _is_project_module(sub):
+                    names.append(sub)
     return names
+
+
+def _is_project_module(name: str) -> bool:
+    rel = Path(*name.split("."))
+    return (ROOT / rel.with_suffix(".py")).is_file() or (ROOT / rel / "__init__.py").is_file()
 
 
 SOURCES = sorted([*ROOT.joinpath("follow").rglob("*.py"), *ROOT.joinpath("cli").rglob("*.py")])
@@ -69,7 +81,7 @@ def test_imports_follow_the_layering(path: Path) -> None:
     module = _module_name(path)
     own = _layer(module)
     assert own is not None, f"{module} is not placed in a layer: add it to LAYERS (and to DESIGN.md's layering)"
-    for imported in _imports(path):
+    for imported in _imports(path, module):
         if imported.startswith("tests"):
             pytest.fail(f"{module} imports {imported}: production code never imports tests")
         other = _layer(imported)

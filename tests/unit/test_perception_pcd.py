@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from follow.errors import RecordingError
-from follow.pcd import read_pcd, write_pcd
+from follow.formats.pcd import read_pcd, write_pcd
 
 
 def cloud(organized: bool) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""follow.realtime: what the OS grants is really in effect, and everything is undone afterwards."""
+"""follow.live.realtime: what the OS grants is really in effect, and everything is undone afterwards."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import threading
 
 import pytest
 
-from follow.realtime import CPU_LATENCY_DEVICE, LowLatency, set_normal_priority, set_realtime_priority
+from follow.live.realtime import CPU_LATENCY_DEVICE, LowLatency, set_normal_priority, set_realtime_priority
 
 ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 needs_root = pytest.mark.skipif(not ROOT or not sys.platform.startswith("linux"), reason="needs root on Linux")
@@ -69,7 +69,7 @@ def test_no_priority_asked_changes_nothing() -> None:
 
 @needs_root
 def test_lock_memory_locks_the_pages_of_the_process() -> None:
-    code = ("from follow.realtime import lock_memory\n"
+    code = ("from follow.live.realtime import lock_memory\n"
             "ok = lock_memory()\n"
             "kb = [int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmLck')][0]\n"
             "print(ok, kb)\n")

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from follow.errors import RecordingError
+from follow.formats.mcap_reader import index_mcap, iter_messages, open_recording
+from follow.formats.mcap_recorder import McapRecorder, session_metadata
 from follow.frames import CameraInfo, DepthFrame
-from follow.recording import McapRecorder, index_mcap, iter_messages, open_recording, session_metadata
 
 INFO = CameraInfo.kinect2_sd()
 

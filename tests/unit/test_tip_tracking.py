@@ -162,9 +162,9 @@ def test_a_genuine_switch_takes_switch_frames() -> None:
 
 
 def test_runs_carry_candidates_and_decisions(tmp_path: Path) -> None:
-    from follow import rosmsg
-    from follow.recording import iter_messages
-    from follow.runlog import CANDIDATES_TOPIC, TRACKING_TOPIC, RunLog
+    from follow.formats import rosmsg
+    from follow.formats.mcap_reader import iter_messages
+    from follow.formats.runlog import CANDIDATES_TOPIC, TRACKING_TOPIC, RunLog
 
     info = CameraInfo.kinect2_sd()
     pipe = make_pipeline(load_profile("robust").perception, info)

@@ -12,23 +12,18 @@ from typing import Protocol
 import numpy as np
 
 from follow.cameras import open_camera
-from follow.color_images import BYTES_PER_COLOR_FRAME_ESTIMATE, write_color
 from follow.errors import FollowError
 from follow.evaluate import Trajectory
+from follow.formats.color_images import BYTES_PER_COLOR_FRAME_ESTIMATE, write_color
+from follow.formats.mcap_recorder import McapRecorder, session_metadata
+from follow.formats.mcap_writer import chunk_compression_for
+from follow.formats.preflight import check_free_space, check_writable
+from follow.formats.topics import TRUE_TIP_TOPIC, compressed_depth_topic
+from follow.formats.trajectories import write_csv
 from follow.frames import DepthFrame
 from follow.kinematics import model_by_name
 from follow.mapping import reference_positions
 from follow.profile import CameraConfig, Profile
-from follow.recording import (
-    TRUE_TIP_TOPIC,
-    McapRecorder,
-    check_free_space,
-    check_writable,
-    chunk_compression_for,
-    compressed_depth_topic,
-    session_metadata,
-)
-from follow.trajectories import write_csv
 
 log = logging.getLogger(__name__)
 

@@ -151,7 +151,7 @@ def compressed_depth_rvl_parts(frame: DepthFrame) -> CdrParts:
 
     Lossless for millimetre frames; ValueError for float (32FC1) depth, which compressedDepth would quantise.
     """
-    from follow import depth_codecs  # numba: imported only when depth is coded
+    from follow.formats import depth_codecs
 
     data, encoding = depth_pixels(frame)
     if encoding != "16UC1":
@@ -299,7 +299,7 @@ def depth_from_compressed(msg: Any) -> tuple[np.ndarray, float]:
     compressedDepth (quantised inverse depth → float32 metres), plain 16-bit ``png``. ValueError otherwise or for
     a corrupt payload.
     """
-    from follow import depth_codecs  # numba: imported only when depth is coded
+    from follow.formats import depth_codecs
 
     data = msg.data if isinstance(msg.data, (bytes, bytearray)) else np.asarray(msg.data, dtype=np.uint8)
     return depth_codecs.decode_compressed_depth(str(msg.format), data, png16_pixels)

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from follow.errors import FollowError, SafetyError
+from follow.formats.runlog import RunLog
 from follow.frames import CameraInfo, DepthFrame, FloatArray
 from follow.kinematics import URModel, model_by_name
 from follow.mapping import GoalUpdate, TargetMapper
@@ -25,7 +26,6 @@ from follow.perception import Detection, make_pipeline
 from follow.planning import make_planner
 from follow.profile import Profile
 from follow.robots.base import RobotState
-from follow.runlog import RunLog
 from follow.safety import SafetyDecision, SafetyEnvelope
 from follow.smoothing import Smoother, make_smoother
 

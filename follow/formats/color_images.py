@@ -14,8 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 from PIL import Image
 
-from follow import rosmsg
-from follow.recording import McapRecorder
+from follow.formats import rosmsg
+from follow.formats.mcap_recorder import McapRecorder
 
 COLOR_FORMATS = ("raw", "jpeg")
 JPEG_FORMAT = "bgr8; jpeg compressed bgr8"

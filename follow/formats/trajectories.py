@@ -9,10 +9,11 @@ from typing import Any
 
 import numpy as np
 
-from follow import rosmsg
 from follow.errors import RecordingError
 from follow.evaluate import Trajectory, peak_speed_m_s
-from follow.recording import MCAP_MAGIC, REFERENCE_POSE_TOPIC, index_mcap, iter_messages
+from follow.formats import rosmsg
+from follow.formats.mcap_reader import index_mcap, iter_messages
+from follow.formats.topics import MCAP_MAGIC, REFERENCE_POSE_TOPIC
 
 RUN_TCP_TOPIC = "/follow/tcp_pose"
 
@@ -89,7 +90,7 @@ def _read_mcap(path: Path, topic: str | None) -> Trajectory:
 
 
 def _read_bag(path: Path, topic: str | None) -> Trajectory:
-    from follow.importers.bags import RosbagsMessages
+    from follow.formats.bags import RosbagsMessages
 
     bag = RosbagsMessages(path)
     chosen = _pose_topic(path, bag.topics, topic)
@@ -121,7 +122,7 @@ def load_joint_commands(run: str | Path, topic: str = "/follow/joint_command") -
 def load_arm_delay_ms(run: str | Path) -> float | None:
     """The arm's command → motion delay (ms) a run last predicted over (``arm_delay_ms`` of its ``/follow/timing``,
     identified online or fixed by the profile); None for a file without it (a CSV, a bag, an older run)."""
-    from follow.runlog import TIMING_TOPIC
+    from follow.formats.runlog import TIMING_TOPIC
 
     p = Path(run)
     if not _is_mcap(p):
@@ -143,8 +144,8 @@ def arm_peak_tcp_speed_m_s(run: str | Path, topic: str = "/follow/joint_states")
     has none). Unlike a chord over ``/follow/tcp_pose``, whose stamps are the host's in a live run (a controller
     sample that arrives 0.7 ms after the previous one looks 3× as fast), this is the arm's speed. None without
     joint states (a CSV, a bag, a foreign run)."""
+    from follow.formats.mcap_reader import profile_yaml_of
     from follow.kinematics import model_by_name
-    from follow.recording import profile_yaml_of
 
     p = Path(run)
     if not _is_mcap(p):
@@ -181,7 +182,7 @@ def run_peak_tcp_speed_m_s(run: str | Path, tcp: Trajectory) -> float | None:
 def load_trajectory(path: str | Path, topic: str | None = None) -> Trajectory:
     """Load a trajectory from CSV, TUM text, an MCAP or a ROS 1 / ROS 2 bag (a PoseStamped topic: ``topic``, else
     the reference or the run's TCP, else the only PoseStamped topic). Stamps in seconds, positions in metres."""
-    from follow.importers.detect import bag_kind
+    from follow.formats.detect import bag_kind
 
     p = Path(path)
     if p.exists() and bag_kind(p) is not None:

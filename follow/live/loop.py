@@ -1,4 +1,4 @@
-"""The loop-process side of a live session: what :class:`follow.control_loop.ControlLoop` builds inside its own
+"""The loop-process side of a live session: what :class:`follow.live.control.ControlLoop` builds inside its own
 process — the robot (the real-time paced simulator or ur_rtde), the profile's planner and envelope at the robot's
 real rate — as picklable factories (:func:`loop_spec`), and the optional move to the start joints.
 """
@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from follow.control_loop import LoopSpec
 from follow.frames import FloatArray
+from follow.live.control import LoopSpec
 from follow.pacing import PeriodicPacer
 from follow.profile import Profile, RobotConfig
 from follow.robots.base import SKIP_START_CYCLES, Robot, RobotState

@@ -45,7 +45,7 @@ import numpy as np
 from follow import errors
 from follow.errors import DeviceError, FollowError
 from follow.frames import FloatArray
-from follow.realtime import (
+from follow.live.realtime import (
     LowLatency,
     lock_memory,
     relax_helper_threads,
@@ -303,7 +303,7 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
 
     After the first cycle the calling thread gets ``realtime_priority`` and the process a :class:`LowLatency`
     section (CPU latency request 0 µs, short GIL switch interval; with ``own_process`` also the robot client's own
-    threads at nice −10 with normal scheduling: :func:`follow.realtime.relax_helper_threads`). All is undone
+    threads at nice −10 with normal scheduling: :func:`follow.live.realtime.relax_helper_threads`). All is undone
     before the stop is sent: a stop that waits inside the client on a stalled link must not starve the client's
     own threads.
     """

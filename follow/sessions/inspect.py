@@ -17,16 +17,18 @@ from typing import Any
 import numpy as np
 
 from follow.errors import ConfigError, RecordingError
+from follow.formats.mcap_reader import iter_messages, open_recording
+from follow.formats.pcd import read_pcd, write_pcd
+from follow.formats.preflight import check_writable
+from follow.formats.rosmsg import stamp_of
+from follow.formats.topics import TRUE_TIP_TOPIC
 from follow.frames import CameraInfo, DepthFrame, Float32Array, FloatArray, depth_to_points, project
 from follow.importers.images import read_depth_image
-from follow.pcd import read_pcd, write_pcd
 from follow.perception import Detection, make_pipeline
 from follow.perception.cloud import crop_depth, finite_mask
 from follow.perception.outliers import warm_up as warm_up_outliers
 from follow.perception.pipeline import run_cloud_chain, surface_density
 from follow.profile import PerceptionConfig, Profile
-from follow.recording import TRUE_TIP_TOPIC, check_writable, iter_messages, open_recording
-from follow.rosmsg import stamp_of
 
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".pgm", ".npy")
 PCD_SUFFIXES = (".pcd",)

@@ -6,10 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-from follow import rosmsg
+from follow.formats import rosmsg
+from follow.formats.mcap_recorder import McapRecorder, session_metadata
+from follow.formats.mcap_writer import chunk_compression_for
 from follow.frames import DepthFrame, FloatArray
 from follow.perception.tracking import TrackDecision
-from follow.recording import McapRecorder, chunk_compression_for, session_metadata
 
 TARGET_TOPIC = "/follow/target"
 RAW_NEAREST_TOPIC = "/follow/raw_nearest"

@@ -9,12 +9,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from follow.engine import SessionSummary, replay
 from follow.evaluate import Evaluation, evaluate
-from follow.plots import plot_axes
+from follow.formats.trajectories import RUN_TCP_TOPIC, load_trajectory, run_peak_tcp_speed_m_s
 from follow.profile import load_profile
-from follow.record import RecordSummary, record
-from follow.trajectories import RUN_TCP_TOPIC, load_trajectory, run_peak_tcp_speed_m_s
+from follow.sessions.engine import SessionSummary, replay
+from follow.sessions.plots import plot_axes
+from follow.sessions.record import RecordSummary, record
 
 IDEAL_ARM = ["robot.sim_plant=ideal", "robot.sim_latency_s=0"]
 # run name → (profile, overrides)

@@ -5,8 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from follow.errors import RecordingError
-from follow.importers.images import IMAGE_SUFFIXES, LIST_SUFFIXES
 
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".pgm", ".npy")  # depth images, one file a frame
+LIST_SUFFIXES = (".txt", ".match", ".csv")  # lists of depth images (TUM depth.txt, associations)
 KINDS = ("mcap", "rosbag1", "rosbag2", "images", "pcd")
 BAG_KINDS = ("rosbag1", "rosbag2")
 

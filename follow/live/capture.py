@@ -83,7 +83,7 @@ class SyntheticClock:
 def capture_frames(frames: Iterator[DepthFrame], slot: LatestFrame, stop: threading.Event, pacer: Any,
              keep: Callable[[DepthFrame], None] | None = None) -> None:
     """The capture thread: frames into the slot, paced at their stamps by ``pacer`` for a recording (a
-    :class:`follow.record.RealtimePacer`; devices and the synthetic clock deliver at their own rate); each frame
+    :class:`follow.sessions.record.RealtimePacer`; devices and the synthetic clock deliver at their own rate); each frame
     handed to the engine then goes to ``keep`` (the run file's depth topics) — a failure there ends the stream."""
     error: BaseException | None = None
     admit = getattr(pacer, "admit", None)

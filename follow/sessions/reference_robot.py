@@ -2,7 +2,7 @@
 
 The thesis' test protocol: the robot runs a program from its pendant while the camera watches it; the robot's own
 TCP path is the reference the engine's run is scored against (``follow evaluate REC.mcap RUN.mcap`` reads it from
-:data:`follow.recording.REFERENCE_POSE_TOPIC`). Only the RTDE *receive* interface is used — nothing is uploaded to
+:data:`follow.formats.topics.REFERENCE_POSE_TOPIC`). Only the RTDE *receive* interface is used — nothing is uploaded to
 the controller, so the pendant program keeps running.
 
 A sampling thread reads the controller's ``timestamp`` and ``actual_TCP_pose`` at ``frequency_hz``; the poses are
@@ -22,9 +22,10 @@ from collections import deque
 from typing import Any
 
 from follow.errors import DeviceError
+from follow.formats.mcap_recorder import McapRecorder
+from follow.formats.topics import REFERENCE_POSE_TOPIC
 from follow.frames import DepthFrame
 from follow.profile import RobotConfig
-from follow.recording import REFERENCE_POSE_TOPIC, McapRecorder
 
 log = logging.getLogger(__name__)
 
@@ -35,7 +36,7 @@ SETTLE_FRAMES = 5  # poses wait for this many frames: the first frame, written w
 
 
 class ReferenceRobot:
-    """The reference robot's TCP, sampled over RTDE and written into a recording (a ``follow.record`` hook).
+    """The reference robot's TCP, sampled over RTDE and written into a recording (a ``follow.sessions.record`` hook).
 
     Args:
         config: the robot section (``host``: ``rtde://HOST`` or ``HOST``; ``rtde_connect_timeout_s``,
@@ -108,7 +109,7 @@ class ReferenceRobot:
 
     # ------------------------------------------------------------------ the record hook
     def on_frame(self, recorder: McapRecorder, frame: DepthFrame) -> None:
-        """Called by ``follow.record`` after each frame was written: write the poses sampled so far.
+        """Called by ``follow.sessions.record`` after each frame was written: write the poses sampled so far.
 
         Raises:
             DeviceError: the reference robot stopped streaming (the recording ends; what was written is kept).
@@ -125,7 +126,7 @@ class ReferenceRobot:
             raise self._error
 
     def finish(self, recorder: McapRecorder) -> None:
-        """Called by ``follow.record`` before the file is finished: write the last poses, stop sampling and
+        """Called by ``follow.sessions.record`` before the file is finished: write the last poses, stop sampling and
         disconnect. Never raises (it runs in ``finally``)."""
         try:
             if self._host_to_rec_s is not None:

@@ -1,14 +1,14 @@
 """`follow follow`: the live loop — camera → perception → mapping in this process, planner → envelope → robot in
-the real-time control loop (:class:`follow.control_loop.ControlLoop`, its own process by default).
+the real-time control loop (:class:`follow.live.control.ControlLoop`, its own process by default).
 
 Three activities run concurrently so that perception never delays control:
 
 * a capture thread reads ``camera.frames()`` (a recording is paced at its own stamps; the synthetic camera renders
   each frame when it is due, skipping those it is too late for, as a device would) into a one-frame "latest" slot —
   a frame the engine had no time for is overwritten; both losses are counted in ``dropped_frames``;
-* the main thread runs :meth:`follow.engine.EngineCore.on_frame` (the same perception and mapping code as
+* the main thread runs :meth:`follow.sessions.engine.EngineCore.on_frame` (the same perception and mapping code as
   ``follow replay``) on each new frame and publishes the goal into the control loop's goal slot; it also drains the
-  loop's log ring into the run MCAP (:class:`follow.runlog.RunLog`, the topics of a replay) and builds the status
+  loop's log ring into the run MCAP (:class:`follow.formats.runlog.RunLog`, the topics of a replay) and builds the status
   snapshot the CLI renders;
 * the control loop runs at the robot's rate (500 Hz e-Series, 125 Hz CB3, as the controller reports; the profile's
   period on the simulator, paced in wall time) with the profile's planner and envelope built inside it.
@@ -21,7 +21,7 @@ exception here — requests the stop in ``finally``: the loop sends servoStop/st
 period and disconnects, and the run MCAP is finished so it is readable. A fault of the loop is then raised as its
 FollowError class; Ctrl-C returns the summary with ``interrupted`` set (the CLI exits 130).
 
-The parts: :mod:`follow.live_loop` (what runs inside the loop's process), :mod:`follow.live_capture` (the capture
+The parts: :mod:`follow.live.loop` (what runs inside the loop's process), :mod:`follow.live.capture` (the capture
 thread and its slot), this module (the session: engine thread, run file, status, summary, the ending).
 """
 
@@ -44,17 +44,15 @@ from typing import Any
 import numpy as np
 
 from follow.cameras import recorded_type
-from follow.control_loop import COL, ControlLoop, LoopLog, LoopResult
-from follow.engine import EngineCore, SessionSummary, stage_statistics
 from follow.errors import ConfigError, DeviceError, FollowError
 from follow.frames import DepthFrame, FloatArray
-from follow.live_capture import LatestFrame, SyntheticClock, capture_frames
-from follow.live_loop import (
-    loop_spec,
-)
+from follow.live.capture import LatestFrame, SyntheticClock, capture_frames
+from follow.live.control import COL, ControlLoop, LoopLog, LoopResult
+from follow.live.loop import loop_spec
+from follow.live.realtime import DEFAULT_SWITCH_INTERVAL_S
 from follow.profile import CameraConfig, Profile, RobotConfig
-from follow.realtime import DEFAULT_SWITCH_INTERVAL_S
 from follow.robots.base import SKIP_START_CYCLES
+from follow.sessions.engine import EngineCore, SessionSummary, stage_statistics
 
 log = logging.getLogger(__name__)
 
@@ -172,7 +170,7 @@ class _Interrupt:
 def warm_serialization() -> None:
     """Build the ROS 2 message types and serializers of the run's topics once (the first message of each type
     costs ≈ 0.1 s), so the first frame of a session is not late."""
-    from follow import rosmsg
+    from follow.formats import rosmsg
 
     T = np.eye(4)
     for typename, msg in ((rosmsg.POSE_STAMPED, rosmsg.pose_msg(0.0, T, "base")),
@@ -346,7 +344,7 @@ class _Session:
 
     def run_session(self) -> LiveSummary:
         from follow.cameras import open_camera
-        from follow.recording import check_writable
+        from follow.formats.preflight import check_writable
 
         profile = self.profile
         if self.output is not None:
@@ -371,7 +369,7 @@ class _Session:
                 q_start = np.deg2rad(np.asarray(profile.robot.q_start_deg, dtype=np.float64))
                 EngineCore(profile, camera.info, q_start, first.stamp_s).warm_up(first)
                 if self.output is not None:
-                    from follow.runlog import RunLog
+                    from follow.formats.runlog import RunLog
 
                     warm_serialization()
                     self.run = RunLog(self.output, profile.to_yaml(), force=self.force,
@@ -394,7 +392,7 @@ class _Session:
                     self.pacer = SyntheticClock(profile.camera)
                     frames = self.pacer.frames(first.index + 1, stop_capture)
                 elif profile.camera.type in ("mcap", "bag"):  # recordings play at their own clock
-                    from follow.record import RealtimePacer
+                    from follow.sessions.record import RealtimePacer
 
                     self.pacer = RealtimePacer(1.0 / profile.camera.fps_hz)
                 keep = self.keep_frame if self.run is not None and self.record_depth else None

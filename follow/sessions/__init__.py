@@ -1,0 +1,1 @@
+"""One module per command: the replay engine, record, inspect (view / filter), demo, plots, the reference robot."""

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
 from cli import import_cmds, live_cmds, perception_cmds, sweep_cmds
 from cli.options import ForceOpt, JsonOpt, ProfileOpt, SetOpt, resolve_profile
@@ -206,7 +207,7 @@ def evaluate_cmd(
         console.print(f"joint commands: peak speed {smooth.peak_speed_rad_s:.2f} rad/s, peak acceleration "
                       f"{smooth.peak_accel_rad_s2:.2f} rad/s², p99 jerk {smooth.p99_jerk_rad_s3:.0f} rad/s³")
     for w in ev.warnings:
-        err_console.print(f"[yellow]warning:[/yellow] {w}")
+        err_console.print(f"[yellow]warning:[/yellow] {escape(w)}")
     if plot is not None:
         console.print(f"wrote {plot}")
 
@@ -294,7 +295,7 @@ def main() -> None:
     except FollowError as exc:
         if _state["debug"]:
             traceback.print_exc()
-        err_console.print(f"[bold red]error:[/bold red] {exc.one_line()}", highlight=False, soft_wrap=True)
+        err_console.print(f"[bold red]error:[/bold red] {escape(exc.one_line())}", highlight=False, soft_wrap=True)
         sys.exit(exc.exit_code)
     except KeyboardInterrupt:
         err_console.print("interrupted")
@@ -302,7 +303,7 @@ def main() -> None:
     except Exception as exc:
         if _state["debug"]:
             traceback.print_exc()
-        err_console.print(f"[bold red]internal error:[/bold red] {type(exc).__name__}: {exc} — "
+        err_console.print(f"[bold red]internal error:[/bold red] {type(exc).__name__}: {escape(str(exc))} — "
                           "rerun with --debug for the traceback and report it", highlight=False, soft_wrap=True)
         sys.exit(1)
 

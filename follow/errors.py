@@ -44,9 +44,5 @@ class RecordingError(FollowError):
     """A recording, run or reference file cannot be read or written."""
 
 
-class PlanningError(FollowError):
-    """No motion could be planned (unreachable goal, IK failure, path truncated)."""
-
-
 class SafetyError(FollowError):
     """A command would leave the safety envelope, or the robot reported a safety stop."""

@@ -436,11 +436,6 @@ class URModel:
                                    np.asarray(T_base_tool, dtype=np.float64), np.asarray(q_ref_rad, dtype=np.float64))
         return q if ok else None  # type: ignore[no-any-return]
 
-    def within_limits(self, q_rad: FloatArray, margin_rad: float = 0.0) -> bool:
-        """True when every joint is inside its limits shrunk by ``margin_rad``."""
-        q = np.asarray(q_rad, dtype=np.float64)
-        return bool(np.all(q >= self._lo + margin_rad) and np.all(q <= self._hi - margin_rad))
-
     def to_pinocchio(self) -> tuple[object, object]:
         """A new pinocchio ``(model, data)`` built from the same DH table; its frame ``"tool0"`` is the flange.
 

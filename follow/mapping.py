@@ -63,11 +63,6 @@ class TargetMapper:
         self._published: FloatArray | None = None
         self._base_horizon_s: float | None = None
 
-    @property
-    def origin_m(self) -> FloatArray | None:
-        """The first target (camera frame, m): the reference of the relative motion."""
-        return self._origin_cam
-
     def map_point(self, p_cam_m: FloatArray) -> FloatArray:
         """The goal position (3,) for a camera-frame target, before smoothing, deadband and clamp."""
         p = np.asarray(p_cam_m, dtype=np.float64)

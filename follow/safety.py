@@ -360,11 +360,6 @@ class SafetyEnvelope:
         """The last command (6,), rad."""
         return self._q.copy()
 
-    @property
-    def v_command_rad_s(self) -> FloatArray:
-        """The velocity of the last command (6,), rad/s."""
-        return self._v.copy()
-
     def check_configuration(self, q_rad: FloatArray) -> None:
         """Raise :class:`SafetyError` naming the violation when ``q_rad`` is outside the envelope."""
         q = np.asarray(q_rad, dtype=np.float64)

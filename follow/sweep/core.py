@@ -1,5 +1,6 @@
 """`follow sweep`: run every configuration × recording on an executor, journal each unit as it finishes, and write
-``results.csv``, ``summary.csv``, ``best.yaml`` and ``sweep.yaml`` in the output folder.
+``results.csv``, ``summary.csv`` (and their ``.parquet`` twins with pyarrow), ``best.yaml`` and ``sweep.yaml`` in the
+output folder.
 
 The journal (``journal.jsonl``, one JSON line per finished unit, flushed and fsync'd) is the source of truth: it
 survives ``kill -9``; ``--resume`` skips its ``ok`` units (a failed unit runs again) and the CSV files are rebuilt
@@ -253,12 +254,39 @@ def write_results(out_dir: Path, spec: SweepSpec, entries: dict[str, dict[str, A
 
 
 def _write_csv(path: Path, header: list[str], rows: Iterable[list[Any]]) -> None:
+    """Write ``path`` (CSV, via a temporary file so a reader never sees half a table) and, when pyarrow is installed
+    (the ``sweep`` extra), the same table as Parquet beside it (``results.parquet``) with typed columns."""
+    table = [list(r) for r in rows]
     tmp = path.with_suffix(".csv.tmp")
     with tmp.open("w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f, lineterminator="\n")
         writer.writerow(header)
-        for row in rows:
+        for row in table:
             writer.writerow([fmt(v) for v in row])
+    os.replace(tmp, path)
+    _write_parquet(path.with_suffix(".parquet"), header, table)
+
+
+def _write_parquet(path: Path, header: list[str], table: list[list[Any]]) -> None:
+    """The table as Parquet: a column of numbers (and blanks) is float64 (int64 when all are integers), any other
+    column text; nothing when pyarrow is missing."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return
+    columns: dict[str, Any] = {}
+    for j, name in enumerate(header):
+        values = [row[j] for row in table]
+        present = [v for v in values if v is not None and v != ""]
+        if present and all(isinstance(v, int) and not isinstance(v, bool) for v in present):
+            columns[name] = pa.array([None if v in (None, "") else v for v in values], pa.int64())
+        elif present and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in present):
+            columns[name] = pa.array([None if v in (None, "") else float(v) for v in values], pa.float64())
+        else:
+            columns[name] = pa.array([None if v is None else str(v) for v in values], pa.string())
+    tmp = path.with_suffix(".parquet.tmp")
+    pq.write_table(pa.table(columns), tmp)
     os.replace(tmp, path)
 
 

@@ -81,6 +81,27 @@ def test_local_grid_rows_ranking_and_files(local: tuple[Path, dict[str, Any]], r
     assert len((out / "journal.jsonl").read_text().splitlines()) == 8
 
 
+def test_parquet_twins_hold_the_csv_tables(local: tuple[Path, dict[str, Any]]) -> None:
+    pq = pytest.importorskip("pyarrow.parquet")
+    out, _ = local
+    for name in ("results", "summary"):
+        rows = _rows(out / f"{name}.csv")
+        table = pq.read_table(out / f"{name}.parquet").to_pylist()
+        assert [list(r) for r in table] == [list(r) for r in rows]  # same columns in the same order
+        for csv_row, pq_row in zip(rows, table, strict=True):
+            for col, text in csv_row.items():
+                value = pq_row[col]
+                if value is None:
+                    assert text == "", (name, col)
+                elif isinstance(value, float):
+                    assert float(text) == value, (name, col)  # digit for digit: repr round-trips
+                else:
+                    assert str(value) == text, (name, col)
+    results = pq.read_table(out / "results.parquet")
+    assert str(results.schema.field("accuracy_x_pct").type) == "double"
+    assert str(results.schema.field("config").type) == "int64"
+
+
 def _evaluate(ref: Path, run: Path) -> dict[str, Any]:
     ev: dict[str, Any] = run_cli_json("evaluate", str(ref), str(run))
     return ev
@@ -155,6 +176,23 @@ def test_missing_reference_and_unknown_key_are_one_line(recs: list[Path], tmp_pa
     res = run_follow("sweep", str(recs[0]), "--grid", "mapping.smothing.predict_s=0", "-o", str(tmp_path / "o"))
     assert res.returncode == 1 and "mapping.smothing" in res.stderr and "mapping.smoothing" in res.stderr
     assert not (tmp_path / "o").exists()  # refused before any work
+
+
+@pytest.mark.parametrize(("blocked", "args", "what"), [
+    ("distributed", ["sweep", "--scheduler", "tcp://127.0.0.1:1"], "--scheduler"),
+    ("optuna", ["tune", "--param", "mapping.smoothing.predict_s=0:0.05", "--trials", "2"], "follow tune"),
+])
+def test_a_missing_extra_is_one_line_naming_the_install(recs: list[Path], tmp_path: Path, blocked: str,
+                                                        args: list[str], what: str) -> None:
+    # the interpreter as a user without the extra has it: the module cannot be imported
+    code = (f"import sys; sys.modules[{blocked!r}] = None; sys.argv = ['follow'] + sys.argv[1:]; "
+            "from cli.main import main; main()")
+    res = subprocess.run([sys.executable, "-c", code, args[0], str(recs[0]), *args[1:], "-o", str(tmp_path / "o")],
+                         capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert res.returncode == 1, res.stderr
+    line = res.stderr.strip()
+    assert line.count("\n") == 0 and "Traceback" not in line, line
+    assert what in line and "pip install 'follow[sweep]'" in line, line
 
 
 # ---------------------------------------------------------------- a real Dask cluster on 127.0.0.1

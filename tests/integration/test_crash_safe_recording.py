@@ -46,8 +46,11 @@ def complete_depth_messages(path: Path) -> int:
 def _wait_for_size(path: Path, min_bytes: int, timeout_s: float) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
-        if path.exists() and path.stat().st_size >= min_bytes:
-            return
+        try:
+            if path.stat().st_size >= min_bytes:
+                return
+        except FileNotFoundError:  # not yet, or the writability check's probe file, removed again
+            pass
         time.sleep(0.05)
     raise AssertionError(f"{path} did not reach {min_bytes} bytes in {timeout_s} s")
 

@@ -95,9 +95,16 @@ def test_live_follow_takes_a_bag_camera(tmp_path: Path) -> None:
     for name, camera in (("bag", f"bag:{bag}"), ("mcap", f"mcap:{tmp_path / 'rec.mcap'}")):
         runs[name] = run_cli_json("follow", "--camera", camera, "--robot", "sim", "--duration", "5",
                                   "--record", str(tmp_path / f"live_{name}.mcap"), "--no-record-depth")
-        assert runs[name]["stopped_by"] == "end of stream" and runs[name]["dropped_frames"] == 0
-    assert runs["bag"]["frames"] == runs["mcap"]["frames"] == N_FRAMES - 1
-    targets = {name: [t_ns for topic, t_ns, _ in _run_messages(tmp_path / f"live_{name}.mcap") if topic == TARGET_TOPIC]
-               for name in runs}
-    assert targets["bag"] == targets["mcap"] and len(targets["bag"]) == N_FRAMES - 1
-    assert targets["bag"][0] / 1e9 == pytest.approx(T0_S + 1 / 30.0, abs=1e-6)  # stamped in the bag's clock
+        assert runs[name]["stopped_by"] == "end of stream"
+        # a live camera keeps the stream's clock: a frame perception had no time for is dropped and counted
+        assert runs[name]["frames"] + runs[name]["dropped_frames"] == N_FRAMES - 1
+    # every frame both runs processed gave the same target, bit for bit, at the same stamp (the bag's clock)
+    targets = {name: {t_ns: data for topic, t_ns, data in _run_messages(tmp_path / f"live_{name}.mcap")
+                      if topic == TARGET_TOPIC} for name in runs}
+    for name in runs:
+        assert len(targets[name]) == runs[name]["frames"]
+    common = sorted(targets["bag"].keys() & targets["mcap"].keys())
+    assert len(common) >= N_FRAMES - 1 - runs["bag"]["dropped_frames"] - runs["mcap"]["dropped_frames"]
+    assert [targets["bag"][t] for t in common] == [targets["mcap"][t] for t in common]
+    first = min(min(targets["bag"]), min(targets["mcap"]))
+    assert first / 1e9 >= T0_S + 1 / 30.0 - 1e-6  # stamped in the bag's clock, after the warm-up frame

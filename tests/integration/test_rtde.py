@@ -74,12 +74,15 @@ def test_servoj_moves_the_plant_and_stop_is_sent(fake: FakeUR) -> None:
         assert s0.safety_mode == 1 and s0.runtime_state == 2
         assert np.allclose(s0.T_base_tool, fk_ur5(s0.q_rad), atol=1e-9)
         target = s0.q_rad + np.array([0.1, -0.05, 0.0, 0.0, 0.0, 0.0])
+        waits0 = robot.cycles
         _servo(robot, target, 150)  # 0.3 s
         s1 = robot.state()
         moved = s1.q_rad - s0.q_rad
         assert 0.09 < moved[0] <= 0.1 + 1e-9 and -0.05 - 1e-9 <= moved[1] < -0.045
         assert np.allclose(s1.T_base_tool, fk_ur5(s1.q_rad), atol=1e-6)
-        assert robot.missed_cycles < 15
+        # one controller period per command (how many periods a busy machine overruns is counted by the pacer,
+        # tests/unit/test_pacing.py, and measured by `python -m bench live`)
+        assert robot.cycles - waits0 == 150
     finally:
         robot.stop()
         robot.close()
@@ -269,8 +272,8 @@ def _spec(host: str, **kw: object) -> LoopSpec:
 def test_control_loop_process_logs_every_cycle_and_stops(fake: FakeUR) -> None:
     loop = ControlLoop(_spec(fake.host))
     info = loop.start()
-    assert info["control_period_s"] == pytest.approx(0.002)
-    q0 = np.asarray(info["q_rad"])
+    assert info.control_period_s == pytest.approx(0.002)
+    q0 = np.asarray(info.q_rad)
     for _ in range(8):
         loop.set_goal(np.eye(4), time.monotonic())
         time.sleep(0.05)

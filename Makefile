@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test bench lint check clean sysdeps
+.PHONY: setup demo test bench lint check clean sysdeps docs
 
 setup: $(STAMP)
 
@@ -42,6 +42,10 @@ lint: setup
 	$(BIN)/mypy
 
 check: lint test
+
+# docs/profiles.md is generated from follow/profile.py (tests/unit/test_profile_docs.py fails while it is stale).
+docs: setup
+	$(BIN)/python -m follow.profile_docs > docs/profiles.md.tmp && mv docs/profiles.md.tmp docs/profiles.md
 
 clean:
 	rm -rf out runs .pytest_cache .mypy_cache .ruff_cache

@@ -12,15 +12,14 @@ from rich.console import Group
 from rich.panel import Panel
 from rich.table import Table
 
-from cli.options import ForceOpt, JsonOpt, ProfileOpt, SetOpt, resolve_profile
+from cli.grammar import CAMERA_METAVAR, ROBOT_METAVAR, camera_arg, parse_camera, parse_robot, robot_arg
+from cli.options import FLAG, Command, ForceOpt, JsonOpt, ProfileOpt, ScenarioOpt, SetOpt, resolve_profile
 from cli.render import arm_delay_warning, console, err_console, print_json, session_table
+from follow.robots.ur_modes import RUNTIME_STATE_NAMES as RUNTIME_STATES
+from follow.robots.ur_modes import SAFETY_MODE_NAMES as SAFETY_MODES
 
 if TYPE_CHECKING:
     from follow.live.session import LiveStatus, LiveSummary
-
-SAFETY_MODES = {1: "normal", 2: "reduced", 3: "protective stop", 5: "safeguard stop", 6: "system e-stop",
-                7: "robot e-stop", 9: "fault"}
-RUNTIME_STATES = {0: "stopping", 1: "stopped", 2: "playing", 3: "pausing", 4: "paused", 5: "resuming"}
 
 
 def _xyz(p: object) -> str:
@@ -99,15 +98,21 @@ def finish(summary: LiveSummary, as_json: bool, title: str) -> None:
 
 
 def follow_cmd(
-    camera: Annotated[str, typer.Option("--camera", help="synthetic | kinect2 | realsense | mcap:FILE | bag:FILE")] = "synthetic",
-    robot: Annotated[str, typer.Option("--robot", help="sim (real-time simulator) | rtde://HOST")] = "sim",
-    record: Annotated[Path | None, typer.Option("--record", help="Write the run (ROS 2 MCAP) here.")] = None,
-    duration: Annotated[float | None, typer.Option("--duration", help="Stop after this many seconds.")] = None,
-    scenario: Annotated[str | None, typer.Option("--scenario", help="Synthetic scenario.")] = None,
+    camera: Annotated[str, typer.Option("--camera", metavar=CAMERA_METAVAR, parser=camera_arg,
+                                        help="The camera to follow with.")] = "synthetic",
+    robot: Annotated[str, typer.Option("--robot", metavar=ROBOT_METAVAR, parser=robot_arg,
+                                       help="sim: the real-time simulator; rtde://HOST: a real UR.")] = "sim",
+    record: Annotated[Path | None, typer.Option("--output", "-o", "--record", metavar="FILE",
+                                                help="Write the run (ROS 2 MCAP) here.")] = None,
+    duration: Annotated[float | None, typer.Option("--duration", metavar="SECONDS",
+                                                   help="Stop after this many seconds.")] = None,
+    scenario: ScenarioOpt = None,
     move_to_start: Annotated[bool, typer.Option(
-        "--move-to-start", help="First move the arm to robot.q_start_deg (slow moveJ, checked against the envelope).")] = False,
+        "--move-to-start", metavar=FLAG,
+        help="First move the arm to robot.q_start_deg (slow moveJ, checked against the envelope).")] = False,
     record_depth: Annotated[bool, typer.Option(
-        "--record-depth/--no-record-depth", help="With --record: keep the camera frames in the run too (replayable).")] = True,
+        "--record-depth/--no-record-depth", metavar=FLAG,
+        help="With --output: keep the camera frames in the run too (replayable).")] = True,
     profile: ProfileOpt = "robust",
     overrides: SetOpt = None,
     force: ForceOpt = False,
@@ -117,11 +122,11 @@ def follow_cmd(
 
     Ctrl-C, the duration, target loss, the end of a recording, a robot fault or an error all end in a controlled stop (servoStop/stopJ) and a clean disconnect.
     """  # noqa: E501 - typer shows each docstring line as is
-    from follow.live.session import parse_camera, parse_robot, run_live
+    from follow.live.session import run_live
 
     extra = [*parse_camera(camera), *parse_robot(robot)]
     if scenario is not None:
-        extra.append(f"camera.scenario={scenario}")
+        extra.append(f"camera.scenario={scenario.value}")
     prof = resolve_profile(profile, overrides, extra)
     with live_panel(not as_json) as status:
         summary = run_live(prof, record, force=force, duration_s=duration, status=status, move_to_start=move_to_start,
@@ -131,4 +136,4 @@ def follow_cmd(
 
 def register(app: typer.Typer) -> None:
     """Add `follow follow` to the app."""
-    app.command("follow")(follow_cmd)
+    app.command("follow", cls=Command)(follow_cmd)

@@ -12,7 +12,24 @@ import typer
 from rich.markup import escape
 
 from cli import import_cmds, live_cmds, perception_cmds, sweep_cmds
-from cli.options import ForceOpt, JsonOpt, ProfileOpt, SetOpt, resolve_profile
+from cli.grammar import CAMERA_METAVAR, ROBOT_METAVAR, camera_arg, parse_camera, parse_robot, robot_arg
+from cli.options import (
+    FLAG,
+    Association,
+    ColorFormat,
+    Command,
+    DepthFormat,
+    DepthTopicOpt,
+    ForceOpt,
+    Group,
+    JsonOpt,
+    ProfileOpt,
+    Scenario,
+    ScenarioOpt,
+    SetOpt,
+    choices,
+    resolve_profile,
+)
 from cli.render import (
     arm_delay_warning,
     comparison_table,
@@ -26,10 +43,11 @@ from cli.render import (
 )
 from follow import __version__
 from follow.errors import ConfigError, FollowError
+from follow.evaluate import DEFAULT_MAX_DIFF_S
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+app = typer.Typer(cls=Group, add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Make a UR arm follow a fingertip seen by a depth camera; record, replay, evaluate.")
-profiles_app = typer.Typer(no_args_is_help=True, help="List, show and check profiles.")
+profiles_app = typer.Typer(cls=Group, no_args_is_help=True, help="List, show and check profiles.")
 app.add_typer(profiles_app, name="profiles")
 
 _state = {"debug": False}
@@ -43,80 +61,84 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _root(
-    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks and debug logs.")] = False,
-    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show info logs.")] = False,
-    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")] = False,
+    debug: Annotated[bool, typer.Option("--debug", metavar=FLAG, help="Show tracebacks and debug logs.")] = False,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", metavar=FLAG, help="Show info logs.")] = False,
+    version: Annotated[bool, typer.Option("--version", metavar=FLAG, callback=_version, is_eager=True,
+                                          help="Print the version.")] = False,
 ) -> None:
     _state["debug"] = debug
     level = logging.DEBUG if debug else logging.INFO if verbose else logging.WARNING
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
 
 
-@app.command("record")
+@app.command("record", cls=Command)
 def record_cmd(
-    output: Annotated[Path, typer.Option("--output", "-o", help="The MCAP file to write.")],
-    camera: Annotated[str, typer.Option("--camera", help="synthetic | kinect2 | realsense")] = "synthetic",
-    scenario: Annotated[str | None, typer.Option("--scenario", help="thesis-xyz, lissajous, steps, still.")] = None,
-    duration: Annotated[float | None, typer.Option("--duration", help="Seconds to record (scenario default).")] = None,
-    seed: Annotated[int | None, typer.Option("--seed", help="Synthetic noise seed.")] = None,
-    depth_format: Annotated[str | None, typer.Option(
-        "--depth-format", help="raw: sensor_msgs/Image (default); rvl: lossless compressedDepth, ≈40 % smaller files.")] = None,
-    color: Annotated[str | None, typer.Option(
-        "--color", help="kinect2: also record the registered colour, raw (bgra8 Image) or jpeg (CompressedImage).")] = None,
+    output: Annotated[Path, typer.Option("--output", "-o", metavar="FILE", help="The MCAP file to write.")],
+    camera: Annotated[str, typer.Option("--camera", metavar=CAMERA_METAVAR, parser=camera_arg,
+                                        help="The camera to record.")] = "synthetic",
+    scenario: ScenarioOpt = None,
+    duration: Annotated[float | None, typer.Option("--duration", metavar="SECONDS",
+                                                   help="Seconds to record (scenario default).")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", metavar="N", help="Synthetic noise seed.")] = None,
+    depth_format: Annotated[DepthFormat | None, typer.Option(
+        "--depth-format", metavar=choices(DepthFormat),
+        help="raw: sensor_msgs/Image (default); rvl: lossless compressedDepth, ≈40 % smaller files.")] = None,
+    color: Annotated[ColorFormat | None, typer.Option(
+        "--color", metavar=choices(ColorFormat),
+        help="kinect2: also record the registered colour, raw (bgra8 Image) or jpeg (CompressedImage).")] = None,
     reference_robot: Annotated[str | None, typer.Option(
-        "--reference-robot", help="rtde://HOST: log that robot's TCP pose (RTDE) into the recording as the reference.")] = None,
+        "--reference-robot", metavar="rtde://HOST",
+        help="Log that robot's TCP pose (RTDE) into the recording as the reference.")] = None,
     profile: ProfileOpt = "robust",
     overrides: SetOpt = None,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Record a camera session to ROS 2 MCAP (+ OUT.ref.csv, the reference TCP path, for synthetic cameras)."""
-    from contextlib import nullcontext
+    from follow.sessions.record import record_session
 
-    from follow.sessions.record import record
-    from follow.sessions.reference_robot import open_reference_robot
-
-    extra = [f"camera.type={camera}"]
+    extra = parse_camera(camera)
     if scenario is not None:
-        extra.append(f"camera.scenario={scenario}")
+        extra.append(f"camera.scenario={scenario.value}")
     if duration is not None:
         extra.append(f"camera.duration_s={duration}")
     if seed is not None:
         extra.append(f"camera.seed={seed}")
     if depth_format is not None:
-        extra.append(f"camera.depth_format={depth_format}")
+        extra.append(f"camera.depth_format={depth_format.value}")
     if color is not None:
-        extra += ["camera.registered_color=true", f"camera.color_format={color}"]
-    if reference_robot is not None:
-        extra.append("camera.realtime=true")  # the robot moves in real time: so must the camera
+        extra += ["camera.registered_color=true", f"camera.color_format={color.value}"]
     prof = resolve_profile(profile, overrides, extra)
-    with (open_reference_robot(reference_robot, prof.robot) if reference_robot else nullcontext()) as ref, \
-            progress_bar("recording", not as_json) as update:
-        summary = record(prof, output, force=force, progress=update, hook=ref)
+    with progress_bar("recording", not as_json) as update:
+        summary = record_session(prof, output, reference_robot=reference_robot, force=force, progress=update)
     if as_json:
-        print_json(summary.to_dict() | ({"reference_poses": ref.written} if ref is not None else {}))
+        print_json(summary.to_dict())
         return
     console.print(f"wrote {summary.output} ({summary.frames} frames, {summary.duration_s:.1f} s, "
                   f"{summary.bytes_written / max(summary.frames, 1) / 1024:.0f} KiB/frame, "
                   f"{summary.dropped_frames} dropped)")
     if summary.reference:
         console.print(f"wrote {summary.reference} (reference TCP trajectory)")
-    if ref is not None:
-        console.print(f"logged {ref.written} TCP poses of {reference_robot} (the reference)")
+    if summary.reference_poses is not None:
+        console.print(f"logged {summary.reference_poses} TCP poses of {summary.reference_robot} (the reference)")
 
 
-@app.command("replay")
+@app.command("replay", cls=Command)
 def replay_cmd(
-    recording: Annotated[Path, typer.Argument(help="A depth recording: ROS 2 MCAP, ROS 1 .bag or ROS 2 bag.")],
-    output: Annotated[Path, typer.Option("--output", "-o", help="The run MCAP to write.")],
+    recording: Annotated[Path, typer.Argument(metavar="RECORDING",
+                                              help="A depth recording: ROS 2 MCAP, ROS 1 .bag or ROS 2 bag.")],
+    output: Annotated[Path, typer.Option("--output", "-o", metavar="FILE", help="The run MCAP to write.")],
     profile: ProfileOpt = "robust",
     overrides: SetOpt = None,
-    rate: Annotated[float | None, typer.Option("--rate", help="0: as fast as possible (default); 1.0: real time.")] = None,
-    depth_topic: Annotated[str | None, typer.Option("--depth-topic", help="Depth Image topic (when several).")] = None,
+    rate: Annotated[float | None, typer.Option("--rate", metavar="FACTOR",
+                                               help="0: as fast as possible (default); 1.0: real time.")] = None,
+    depth_topic: DepthTopicOpt = None,
     robot: Annotated[str, typer.Option(
-        "--robot", help="sim: simulated time (default); rtde://HOST: the live loop on a real UR, in real time.")] = "sim",
+        "--robot", metavar=ROBOT_METAVAR, parser=robot_arg,
+        help="sim: simulated time (default); rtde://HOST: the live loop on a real UR, in real time.")] = "sim",
     move_to_start: Annotated[bool, typer.Option(
-        "--move-to-start", help="With --robot rtde://: first move the arm to robot.q_start_deg (slow moveJ).")] = False,
+        "--move-to-start", metavar=FLAG,
+        help="With --robot rtde://: first move the arm to robot.q_start_deg (slow moveJ).")] = False,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
@@ -126,7 +148,7 @@ def replay_cmd(
     extra = [f"run.rate={rate}"] if rate is not None else []
     if robot != "sim":
         from cli.live_cmds import finish, live_panel
-        from follow.live.session import parse_robot, replay_live
+        from follow.live.session import replay_live
 
         prof = resolve_profile(profile, overrides, [*extra, *parse_robot(robot)])
         with live_panel(not as_json) as status:
@@ -150,72 +172,60 @@ def replay_cmd(
     console.print(f"wrote {summary.output}")
 
 
-@app.command("evaluate")
+@app.command("evaluate", cls=Command)
 def evaluate_cmd(
     reference: Annotated[Path, typer.Argument(
-        help="Reference: CSV t,x,y,z, TUM text, or an MCAP / ROS bag with a PoseStamped reference.")],
-    run: Annotated[Path, typer.Argument(help="The run MCAP (its /follow/tcp_pose), a CSV/TUM trajectory, or a bag.")],
-    plot: Annotated[Path | None, typer.Option("--plot", help="Write reference vs robot per axis to this image.")] = None,
-    ref_topic: Annotated[str | None, typer.Option("--ref-topic", help="PoseStamped topic of an MCAP / bag reference.")] = None,
+        metavar="REFERENCE", help="Reference: CSV t,x,y,z, TUM text, or an MCAP / ROS bag with a PoseStamped reference.")],
+    run: Annotated[Path, typer.Argument(
+        metavar="RUN", help="The run MCAP (its /follow/tcp_pose), a CSV/TUM trajectory, or a bag.")],
+    plot: Annotated[Path | None, typer.Option("--output", "-o", "--plot", metavar="IMAGE",
+                                              help="Write reference vs robot per axis to this image.")] = None,
+    ref_topic: Annotated[str | None, typer.Option("--ref-topic", metavar="TOPIC",
+                                                  help="PoseStamped topic of an MCAP / bag reference.")] = None,
     run_topic: Annotated[str | None, typer.Option(
-        "--run-topic", help="PoseStamped topic of the run (default /follow/tcp_pose).")] = None,
-    max_lag: Annotated[float, typer.Option("--max-lag", help="Largest lag searched, s.")] = 1.0,
-    associate: Annotated[str, typer.Option(
-        "--associate", help="interpolate: the run at every reference time (default); nearest: evo's nearest-time "
-                            "pairs within --max-diff (evo_ape's numbers).")] = "interpolate",
-    max_diff: Annotated[float, typer.Option("--max-diff", help="nearest: largest time gap of a pair, s.")] = 0.01,
+        "--run-topic", metavar="TOPIC", help="PoseStamped topic of the run (default /follow/tcp_pose).")] = None,
+    max_lag: Annotated[float, typer.Option("--max-lag", metavar="SECONDS", help="Largest lag searched, s.")] = 1.0,
+    associate: Annotated[Association, typer.Option(
+        "--associate", metavar=choices(Association),
+        help="interpolate: the run at every reference time (default); nearest: evo's nearest-time pairs within "
+             "--max-diff (evo_ape's numbers).")] = Association.interpolate,
+    max_diff: Annotated[float, typer.Option("--max-diff", metavar="SECONDS",
+                                            help="nearest: largest time gap of a pair, s.")] = DEFAULT_MAX_DIFF_S,
     as_json: JsonOpt = False,
 ) -> None:
     """Per-axis accuracy (100 − MAPE, thesis Eq. 4.2), RMSE, p95/max error (mm) and lag (s)."""
-    from follow.evaluate import ASSOCIATIONS, evaluate, joint_smoothness
-    from follow.formats.trajectories import (
-        RUN_TCP_TOPIC,
-        load_arm_delay_ms,
-        load_joint_commands,
-        load_trajectory,
-        run_peak_tcp_speed_m_s,
-    )
+    from follow.sessions.evaluate import evaluate_run
 
-    ref = load_trajectory(reference, ref_topic)
-    robot = load_trajectory(run, run_topic or RUN_TCP_TOPIC)
-    if associate not in ASSOCIATIONS:
-        raise ConfigError(f"--associate {associate!r} is unknown", f"use one of {', '.join(ASSOCIATIONS)}")
-    if not max_diff > 0:
-        raise ConfigError(f"--max-diff {max_diff} must be positive", "give the largest time gap in seconds, e.g. 0.01")
-    ev = evaluate(ref, robot, max_lag_s=max_lag, association=associate, max_diff_s=max_diff)
-    commands = load_joint_commands(run)
-    smooth = joint_smoothness(*commands) if commands is not None else None
-    arm = {"arm_delay_ms": load_arm_delay_ms(run), "peak_tcp_speed_m_s": run_peak_tcp_speed_m_s(run, robot)}
-    if plot is not None:
-        from follow.sessions.plots import plot_axes
-
-        plot_axes(ref, robot, ev, plot, title=run.name)
+    result = evaluate_run(reference, run, ref_topic=ref_topic, run_topic=run_topic, max_lag_s=max_lag,
+                          association=associate.value, max_diff_s=max_diff, plot=plot)
     if as_json:
-        print_json(ev.to_dict() | arm | ({"plot": str(plot)} if plot else {})
-                   | ({"joints": smooth.to_dict()} if smooth else {}))
+        print_json(result.to_dict())
         return
+    ev, smooth = result.evaluation, result.joints
     console.print(evaluation_table(ev, f"{run.name} vs {reference.name}"))
     arm_parts = []
-    if arm["peak_tcp_speed_m_s"] is not None:
-        arm_parts.append(f"measured peak TCP speed {arm['peak_tcp_speed_m_s']:.3f} m/s")
-    if arm["arm_delay_ms"] is not None:
-        arm_parts.append(f"command → motion delay {arm['arm_delay_ms']:.1f} ms (what the run identified and predicted "
-                         "the target over; the lag above is what remained)")
+    if result.peak_tcp_speed_m_s is not None:
+        arm_parts.append(f"measured peak TCP speed {result.peak_tcp_speed_m_s:.3f} m/s")
+    if result.arm_delay_ms is not None:
+        arm_parts.append(f"command → motion delay {result.arm_delay_ms:.1f} ms (what the run identified and "
+                         "predicted the target over; the lag above is what remained)")
     if arm_parts:
         console.print("arm: " + "; ".join(arm_parts))
     if smooth is not None:
         console.print(f"joint commands: peak speed {smooth.peak_speed_rad_s:.2f} rad/s, peak acceleration "
                       f"{smooth.peak_accel_rad_s2:.2f} rad/s², p99 jerk {smooth.p99_jerk_rad_s3:.0f} rad/s³")
     for w in ev.warnings:
-        err_console.print(f"[yellow]warning:[/yellow] {escape(w)}")
-    if plot is not None:
-        console.print(f"wrote {plot}")
+        err_console.print(f"[yellow]warning:[/yellow] {w}")
+    if result.plot is not None:
+        console.print(f"wrote {result.plot}")
 
 
-@app.command("demo")
+@app.command("demo", cls=Command)
 def demo_cmd(
-    out: Annotated[Path, typer.Option("--out", help="Directory for the recording, runs and plots.")] = Path("out/demo"),
-    scenario: Annotated[str, typer.Option("--scenario", help="Synthetic scenario.")] = "thesis-xyz",
+    out: Annotated[Path, typer.Option("--output", "-o", "--out", metavar="DIR",
+                                      help="Directory for the recording, runs and plots.")] = Path("out/demo"),
+    scenario: Annotated[Scenario, typer.Option("--scenario", metavar=choices(Scenario),
+                                               help="Synthetic scenario.")] = Scenario.thesis_xyz,
     as_json: JsonOpt = False,
 ) -> None:
     """Record a synthetic session, replay it on the simulated UR5 with servoJ's 35 ms delay (vg_sor, robust) and on
@@ -223,7 +233,7 @@ def demo_cmd(
     from follow.sessions.demo import run_demo
 
     with staged_progress(not as_json) as stage:
-        result = run_demo(out, scenario=scenario, progress=stage)
+        result = run_demo(out, scenario=scenario.value, progress=stage)
     if as_json:
         print_json({name: ev.to_dict() | {"peak_tcp_speed_m_s": result.peak_tcp_speed_m_s.get(name),
                                           "arm_delay_ms": result.runs[name].arm_delay_ms}
@@ -233,14 +243,14 @@ def demo_cmd(
     for name, run in result.runs.items():
         console.print(session_table(run, f"Replay with {name}"))
     for name, ev in result.evaluations.items():
-        console.print(evaluation_table(ev, f"{scenario} replayed with {name}"))
+        console.print(evaluation_table(ev, f"{scenario.value} replayed with {name}"))
     console.print(comparison_table(result.evaluations, result.peak_tcp_speed_m_s,
                                    {name: run.arm_delay_ms for name, run in result.runs.items()}))
     for name, path in result.plots.items():
         console.print(f"plot ({name}): {path}")
 
 
-@profiles_app.command("list")
+@profiles_app.command("list", cls=Command)
 def profiles_list(as_json: JsonOpt = False) -> None:
     """The profiles found (./profiles, $FOLLOW_PROFILE_PATH, shipped)."""
     from follow.profile import list_profiles, load_profile
@@ -264,8 +274,9 @@ def profiles_list(as_json: JsonOpt = False) -> None:
     console.print(table)
 
 
-@profiles_app.command("show")
-def profiles_show(name: Annotated[str, typer.Argument(help="Profile name or path.")], overrides: SetOpt = None,
+@profiles_app.command("show", cls=Command)
+def profiles_show(name: Annotated[str, typer.Argument(metavar="NAME|FILE", help="Profile name or path.")],
+                  overrides: SetOpt = None,
                   as_json: JsonOpt = False) -> None:
     """The fully resolved profile (extends and --set applied) as YAML."""
     prof = resolve_profile(name, overrides)
@@ -275,8 +286,9 @@ def profiles_show(name: Annotated[str, typer.Argument(help="Profile name or path
         print(prof.to_yaml(), end="")
 
 
-@profiles_app.command("check")
-def profiles_check(path: Annotated[Path, typer.Argument(help="A profile YAML file.")], overrides: SetOpt = None) -> None:
+@profiles_app.command("check", cls=Command)
+def profiles_check(path: Annotated[Path, typer.Argument(metavar="FILE", help="A profile YAML file.")],
+                   overrides: SetOpt = None) -> None:
     """Validate a profile file strictly; exit 1 with the offending key when it is wrong."""
     prof = resolve_profile(str(path), overrides)
     console.print(f"{path}: valid profile {prof.name!r}")

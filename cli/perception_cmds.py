@@ -9,39 +9,66 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from cli.options import ForceOpt, JsonOpt, ProfileOpt, SetOpt, resolve_profile
+from cli.grammar import stage_overrides
+from cli.options import (
+    Backend,
+    Command,
+    DepthTopicOpt,
+    ForceOpt,
+    JsonOpt,
+    NearestMethod,
+    PcdFormat,
+    ProfileOpt,
+    SetOpt,
+    choices,
+    enum_value,
+    resolve_profile,
+)
 from cli.render import console, err_console, print_json
 
 if TYPE_CHECKING:
-    from follow.sessions.inspect import FilterSummary, ImageIntrinsics
+    from follow.importers.intrinsics import Intrinsics
+    from follow.sessions.inspect import FilterSummary
 
-InputArg = Annotated[Path, typer.Argument(help="A .pcd cloud, a depth image (.png .tif .tiff .pgm .npy) or an .mcap "
-                                               "recording.")]
-FrameOpt = Annotated[int | None, typer.Option("--frame", min=0, help="Frame of a recording (from 0; default 0).")]
-DepthTopicOpt = Annotated[str | None, typer.Option("--depth-topic", help="Depth Image topic of a recording.")]
-FxOpt = Annotated[float | None, typer.Option("--fx", help="Depth image: focal length x, pixels.")]
-FyOpt = Annotated[float | None, typer.Option("--fy", help="Depth image: focal length y, pixels (default: fx).")]
-CxOpt = Annotated[float | None, typer.Option("--cx", help="Depth image: principal point x, pixels.")]
-CyOpt = Annotated[float | None, typer.Option("--cy", help="Depth image: principal point y, pixels.")]
-UnitOpt = Annotated[float | None, typer.Option("--depth-unit", help="Depth image: metres per count (default 0.001 "
-                                                                    "for 16-bit, 1.0 for float; SR305: 0.000125).")]
-VoxelOpt = Annotated[str | None, typer.Option("--voxel", help="VoxelGrid leaf, m (e.g. 0.01), or off.")]
-SorOpt = Annotated[str | None, typer.Option("--sor", help="StatisticalOutlierRemoval K,STD (e.g. 25,1.0), or off.")]
-RorOpt = Annotated[str | None, typer.Option("--ror", help="RadiusOutlierRemoval RADIUS,MIN (e.g. 0.02,14), or off.")]
-CropOpt = Annotated[str | None, typer.Option("--crop", help="Depth crop MIN,MAX, m (e.g. 0.5,1.85), or off.")]
-BackendOpt = Annotated[str | None, typer.Option("--backend", help="exact (PCL rules) or fast (organized image).")]
-NearestOpt = Annotated[str | None, typer.Option("--nearest", help="raw (nearest point) or robust (supported).")]
+InputArg = Annotated[Path, typer.Argument(
+    metavar="SOURCE", help="A .pcd cloud, a depth image (.png .tif .tiff .pgm .npy), a folder or list of them, or a "
+                           "recording: MCAP, ROS 1 .bag or ROS 2 bag.")]
+FrameOpt = Annotated[int | None, typer.Option("--frame", metavar="N", min=0,
+                                              help="Frame of a recording or image sequence (from 0; default 0).")]
+FxOpt = Annotated[float | None, typer.Option("--fx", metavar="PX", help="Depth image: focal length x, pixels.")]
+FyOpt = Annotated[float | None, typer.Option("--fy", metavar="PX",
+                                             help="Depth image: focal length y, pixels (default: fx).")]
+CxOpt = Annotated[float | None, typer.Option("--cx", metavar="PX", help="Depth image: principal point x, pixels.")]
+CyOpt = Annotated[float | None, typer.Option("--cy", metavar="PX", help="Depth image: principal point y, pixels.")]
+IntrinsicsOpt = Annotated[Path | None, typer.Option(
+    "--intrinsics", metavar="FILE", help="Depth image: intrinsics file, JSON (fx fy cx cy | K, depth_unit_m) or PCL "
+                                         "grabber XML (--fx … override it).")]
+UnitOpt = Annotated[float | None, typer.Option("--depth-unit", metavar="M", help="Depth image: metres per count "
+                                               "(default 0.001 for 16-bit, 1.0 for float; SR305: 0.000125).")]
+VoxelOpt = Annotated[str | None, typer.Option("--voxel", metavar="LEAF|off", help="VoxelGrid leaf, m (e.g. 0.01).")]
+SorOpt = Annotated[str | None, typer.Option("--sor", metavar="K,STD|off",
+                                            help="StatisticalOutlierRemoval K,STD (e.g. 25,1.0).")]
+RorOpt = Annotated[str | None, typer.Option("--ror", metavar="RADIUS,MIN|off",
+                                            help="RadiusOutlierRemoval RADIUS,MIN (e.g. 0.02,14).")]
+CropOpt = Annotated[str | None, typer.Option("--crop", metavar="MIN,MAX|off", help="Depth crop MIN,MAX, m "
+                                                                                   "(e.g. 0.5,1.85).")]
+BackendOpt = Annotated[Backend | None, typer.Option("--backend", metavar=choices(Backend),
+                                                    help="exact (PCL rules) or fast (organized image).")]
+NearestOpt = Annotated[NearestMethod | None, typer.Option("--nearest", metavar=choices(NearestMethod),
+                                                          help="raw (nearest point) or robust (supported).")]
 FilterProfileOpt = Annotated[str | None, typer.Option(
-    "--profile", "-p", help="Profile name (see `follow profiles list`) or YAML path; default robust. Without it, "
-                            "--voxel/--sor/--ror/--crop run only those filters on the whole cloud, as PCL's tools do.")]
+    "--profile", "-p", metavar="NAME|FILE",
+    help="Profile name (see `follow profiles list`) or YAML path; default robust. Without it, --voxel/--sor/--ror/--crop "
+         "run only those filters on the whole cloud, as PCL's tools do.")]
 DEFAULT_PROFILE = "robust"
 
 
-def _intrinsics(fx: float | None, fy: float | None, cx: float | None, cy: float | None,
-                depth_unit: float | None) -> ImageIntrinsics:
-    from follow.sessions.inspect import ImageIntrinsics
+def _intrinsics(fx: float | None, fy: float | None, cx: float | None, cy: float | None, depth_unit: float | None,
+                file: Path | None) -> Intrinsics:
+    from follow.importers.intrinsics import Intrinsics, load_intrinsics
 
-    return ImageIntrinsics(fx=fx, fy=fy, cx=cx, cy=cy, depth_unit_m=depth_unit)
+    given = Intrinsics(fx=fx, fy=fy, cx=cx, cy=cy, depth_unit_m=depth_unit)
+    return load_intrinsics(file).overridden_by(given) if file is not None else given
 
 
 def _point(p: np.ndarray | None) -> str:
@@ -72,7 +99,8 @@ def filter_table(s: FilterSummary) -> Table:
 
 def filter_cmd(
     source: InputArg,
-    output: Annotated[Path | None, typer.Option("--output", "-o", help="The filtered cloud (PCD) to write.")] = None,
+    output: Annotated[Path | None, typer.Option("--output", "-o", metavar="FILE",
+                                                help="The filtered cloud (PCD) to write.")] = None,
     profile: FilterProfileOpt = None,
     overrides: SetOpt = None,
     voxel: VoxelOpt = None,
@@ -88,8 +116,9 @@ def filter_cmd(
     cx: CxOpt = None,
     cy: CyOpt = None,
     depth_unit: UnitOpt = None,
-    data_format: Annotated[str, typer.Option("--format", help="PCD data: binary, ascii or binary_compressed.")]
-    = "binary",
+    intrinsics: IntrinsicsOpt = None,
+    data_format: Annotated[PcdFormat, typer.Option("--format", metavar=choices(PcdFormat), help="PCD data format.")]
+    = PcdFormat.binary,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
@@ -100,12 +129,14 @@ def filter_cmd(
     """
     from follow.sessions.inspect import filter_input, filter_overrides
 
-    extra, pcl_style = filter_overrides(profile_given=profile is not None, voxel=voxel, sor=sor, ror=ror, crop=crop,
-                                        backend=backend, nearest=nearest)
+    stages = stage_overrides(voxel=voxel, sor=sor, ror=ror, crop=crop, backend=enum_value(backend),
+                             nearest=enum_value(nearest))
+    extra, pcl_style = filter_overrides(stages, profile_given=profile is not None,
+                                        stage_given=any(v is not None for v in (voxel, sor, ror, crop)))
     prof = resolve_profile(profile or DEFAULT_PROFILE, [*extra, *(overrides or [])])
     s = filter_input(prof, source, output, frame_index=frame, depth_topic=depth_topic,
-                     intrinsics=_intrinsics(fx, fy, cx, cy, depth_unit), data_format=data_format, force=force,
-                     pcl_style=pcl_style)
+                     intrinsics=_intrinsics(fx, fy, cx, cy, depth_unit, intrinsics), data_format=data_format.value,
+                     force=force, pcl_style=pcl_style)
     if as_json:
         print_json(s.to_dict())
         return
@@ -129,7 +160,7 @@ def filter_cmd(
 
 def view_cmd(
     source: InputArg,
-    output: Annotated[Path, typer.Option("--output", "-o", help="The image to write (PNG).")],
+    output: Annotated[Path, typer.Option("--output", "-o", metavar="IMAGE", help="The image to write (PNG).")],
     profile: ProfileOpt = "robust",
     overrides: SetOpt = None,
     voxel: VoxelOpt = None,
@@ -145,16 +176,18 @@ def view_cmd(
     cx: CxOpt = None,
     cy: CyOpt = None,
     depth_unit: UnitOpt = None,
+    intrinsics: IntrinsicsOpt = None,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Draw one depth frame with the raw nearest pixel and the profile's chosen target marked."""
-    from follow.sessions.inspect import stage_overrides, view_input
+    from follow.sessions.inspect import view_input
 
-    extra = stage_overrides(voxel=voxel, sor=sor, ror=ror, crop=crop, backend=backend, nearest=nearest)
+    extra = stage_overrides(voxel=voxel, sor=sor, ror=ror, crop=crop, backend=enum_value(backend),
+                            nearest=enum_value(nearest))
     prof = resolve_profile(profile, [*extra, *(overrides or [])])
     s = view_input(prof, source, output, frame_index=frame, depth_topic=depth_topic,
-                   intrinsics=_intrinsics(fx, fy, cx, cy, depth_unit), force=force)
+                   intrinsics=_intrinsics(fx, fy, cx, cy, depth_unit, intrinsics), force=force)
     if as_json:
         print_json(s.to_dict())
         return
@@ -167,5 +200,5 @@ def view_cmd(
 
 def register(app: typer.Typer) -> None:
     """Add the `filter` and `view` commands to the app."""
-    app.command("filter")(filter_cmd)
-    app.command("view")(view_cmd)
+    app.command("filter", cls=Command)(filter_cmd)
+    app.command("view", cls=Command)(view_cmd)

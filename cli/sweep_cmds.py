@@ -8,21 +8,28 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from cli.options import JsonOpt, ProfileOpt, SetOpt
+from cli.options import FLAG, Command, JsonOpt, Objective, ProfileOpt, SetOpt, choices
 from cli.render import console, print_json, progress_bar
 
-RecordingsArg = Annotated[list[Path], typer.Argument(help="Recordings (MCAP or bags), each with REC.ref.csv beside it "
-                                                          "or --ref-topic.")]
-OutputOpt = Annotated[Path, typer.Option("--output", "-o", help="The sweep folder (results.csv, summary.csv, best.yaml).")]
-JobsOpt = Annotated[int | None, typer.Option("--jobs", "-j", help="Local worker processes (default: the CPU count).")]
+RecordingsArg = Annotated[list[Path], typer.Argument(metavar="RECORDING", help="Recordings (MCAP or bags), each "
+                                                     "with REC.ref.csv beside it or --ref-topic.")]
+OutputOpt = Annotated[Path, typer.Option("--output", "-o", metavar="DIR",
+                                         help="The sweep folder (results.csv, summary.csv, best.yaml).")]
+JobsOpt = Annotated[int | None, typer.Option("--jobs", "-j", metavar="N",
+                                             help="Local worker processes (default: the CPU count).")]
 SchedulerOpt = Annotated[str | None, typer.Option(
-    "--scheduler", help="tcp://HOST:PORT of a Dask scheduler: run the units on its workers (pip install 'follow[sweep]').")]
-ResumeOpt = Annotated[bool, typer.Option("--resume", help="Finish the sweep in -o DIR: skip its finished units.")]
-RefTopicOpt = Annotated[str | None, typer.Option("--ref-topic", help="PoseStamped reference topic inside each recording.")]
-KeepRunsOpt = Annotated[bool, typer.Option("--keep-runs", help="Keep every run MCAP in DIR/runs/ (default: deleted).")]
-ObjectiveOpt = Annotated[str, typer.Option(
-    "--objective", help="Ranking, at each configuration's worst recording: worst_accuracy_pct (default: the worst "
-                        "axis), accuracy_x_pct|_y|_z, rmse_mm, lag_ms, peak_tcp_speed_m_s.")]
+    "--scheduler", metavar="tcp://HOST:PORT",
+    help="A Dask scheduler: run the units on its workers (pip install 'follow\\[sweep]').")]
+ResumeOpt = Annotated[bool, typer.Option("--resume", metavar=FLAG,
+                                         help="Finish the sweep in -o DIR: skip its finished units.")]
+RefTopicOpt = Annotated[str | None, typer.Option("--ref-topic", metavar="TOPIC",
+                                                 help="PoseStamped reference topic inside each recording.")]
+KeepRunsOpt = Annotated[bool, typer.Option("--keep-runs", metavar=FLAG,
+                                           help="Keep every run MCAP in DIR/runs/ (default: deleted).")]
+ObjectiveOpt = Annotated[Objective, typer.Option(
+    "--objective", metavar="OBJECTIVE",
+    help=f"Ranking, at each configuration's worst recording: {choices(Objective)} (worst_accuracy_pct, the default: "
+         "the worst axis).")]
 
 
 def sweep_cmd(
@@ -30,18 +37,20 @@ def sweep_cmd(
     output: OutputOpt,
     profile: ProfileOpt = "robust",
     grid: Annotated[list[str] | None, typer.Option(
-        "--grid", help="KEY=V1,V2,...: sweep a profile key over these values (repeatable; the product is run).")] = None,
-    random: Annotated[int, typer.Option("--random", help="Random search: this many samples of the --range keys.")] = 0,
+        "--grid", metavar="KEY=V1,V2,...",
+        help="Sweep a profile key over these values (repeatable; the product is run).")] = None,
+    random: Annotated[int, typer.Option("--random", metavar="N",
+                                        help="Random search: this many samples of the --range keys.")] = 0,
     ranges: Annotated[list[str] | None, typer.Option(
-        "--range", help="KEY=LO:HI for --random (integers when both ends are).")] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the random search.")] = 0,
+        "--range", metavar="KEY=LO:HI", help="A key's range for --random (integers when both ends are).")] = None,
+    seed: Annotated[int, typer.Option("--seed", metavar="N", help="Seed of the random search.")] = 0,
     overrides: SetOpt = None,
     jobs: JobsOpt = None,
     scheduler: SchedulerOpt = None,
     resume: ResumeOpt = False,
     ref_topic: RefTopicOpt = None,
     keep_runs: KeepRunsOpt = False,
-    objective: ObjectiveOpt = "worst_accuracy_pct",
+    objective: ObjectiveOpt = Objective.worst_accuracy_pct,
     as_json: JsonOpt = False,
 ) -> None:
     """Replay every configuration (profile + grid / random overrides) on every recording; rank them."""
@@ -49,7 +58,7 @@ def sweep_cmd(
 
     spec = SweepSpec(recordings=tuple(str(r) for r in recordings), profile=profile, grid=parse_grid(grid or []),
                      ranges=tuple(parse_range(r) for r in ranges or []), random=random, seed=seed, ref_topic=ref_topic,
-                     overrides=tuple(overrides or ()), objective=objective)
+                     overrides=tuple(overrides or ()), objective=objective.value)
     with open_executor(jobs, scheduler) as executor, progress_bar("sweeping", not as_json) as update:
         summary = run_sweep(spec, output, executor, resume=resume, keep_runs=keep_runs, progress=update)
     _render(summary, as_json)
@@ -58,18 +67,19 @@ def sweep_cmd(
 def tune_cmd(
     recordings: RecordingsArg,
     output: OutputOpt,
-    params: Annotated[list[str], typer.Option("--param", help="KEY=LO:HI: a key to tune (repeatable).")],
-    trials: Annotated[int, typer.Option("--trials", help="Number of trials in all (a resume counts the earlier ones).")] = 20,
+    params: Annotated[list[str], typer.Option("--param", metavar="KEY=LO:HI", help="A key to tune (repeatable).")],
+    trials: Annotated[int, typer.Option("--trials", metavar="N",
+                                        help="Number of trials in all (a resume counts the earlier ones).")] = 20,
     profile: ProfileOpt = "robust",
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the sampler (TPE).")] = 0,
-    batch: Annotated[int, typer.Option("--batch", help="Trials asked at once and run in parallel (part of the "
-                                                       "spec: the same batch and seed give the same trials).")] = 4,
+    seed: Annotated[int, typer.Option("--seed", metavar="N", help="Seed of the sampler (TPE).")] = 0,
+    batch: Annotated[int, typer.Option("--batch", metavar="N", help="Trials asked at once and run in parallel (part "
+                                       "of the spec: the same batch and seed give the same trials).")] = 4,
     overrides: SetOpt = None,
     jobs: JobsOpt = None,
     scheduler: SchedulerOpt = None,
     resume: ResumeOpt = False,
     ref_topic: RefTopicOpt = None,
-    objective: ObjectiveOpt = "worst_accuracy_pct",
+    objective: ObjectiveOpt = Objective.worst_accuracy_pct,
     as_json: JsonOpt = False,
 ) -> None:
     """Tune profile keys with Optuna (TPE); each trial is replayed on every recording; best.yaml is the winner."""
@@ -78,7 +88,7 @@ def tune_cmd(
 
     spec = SweepSpec(recordings=tuple(str(r) for r in recordings), profile=profile,
                      ranges=tuple(parse_range(p, "--param") for p in params), random=trials, seed=seed,
-                     ref_topic=ref_topic, overrides=tuple(overrides or ()), objective=objective)
+                     ref_topic=ref_topic, overrides=tuple(overrides or ()), objective=objective.value)
     with open_executor(jobs, scheduler) as executor, progress_bar("tuning", not as_json) as update:
         summary = run_tune(spec, output, executor, batch=batch, resume=resume, progress=update)
     _render(summary, as_json)
@@ -118,5 +128,5 @@ def _render(summary: Any, as_json: bool) -> None:
 
 def register(app: typer.Typer) -> None:
     """Add the `sweep` and `tune` commands to the app."""
-    app.command("sweep")(sweep_cmd)
-    app.command("tune")(tune_cmd)
+    app.command("sweep", cls=Command)(sweep_cmd)
+    app.command("tune", cls=Command)(tune_cmd)

@@ -13,6 +13,7 @@ too), one clock for every process of the machine.
   one or more boundaries counts them in ``missed`` (after the first ``skip_first`` waits, while the caller settles
   its priority) and the grid restarts from the next boundary after now, so a stall never causes a burst of
   catch-up cycles.
+* :class:`PacedCycles` gives a robot backend paced by one its ``cycles`` and ``missed_cycles``.
 """
 
 from __future__ import annotations
@@ -109,3 +110,20 @@ class PeriodicPacer:
         sleep_until(self._deadline_s)
         self.waits += 1
         return self._deadline_s
+
+
+class PacedCycles:
+    """The cycle counts of a robot backend paced by a :class:`PeriodicPacer` in ``self._pacer`` (a mixin: the
+    backend sets ``_pacer`` in its ``__init__``). The live loop reads ``missed_cycles`` when it ends."""
+
+    _pacer: PeriodicPacer
+
+    @property
+    def cycles(self) -> int:
+        """Control periods waited so far (:attr:`PeriodicPacer.waits`)."""
+        return self._pacer.waits
+
+    @property
+    def missed_cycles(self) -> int:
+        """Periods lost to overruns after the pacer's first ``skip_first`` waits (:attr:`PeriodicPacer.missed`)."""
+        return self._pacer.missed

@@ -28,15 +28,18 @@ from follow.errors import ConfigError
 SECTIONS = ("camera", "perception", "mapping", "planner", "robot", "safety", "run")
 
 
-def limits(lo: float | None = None, hi: float | None = None, *, gt: float | None = None, unit: str = "") -> dict[str, Any]:
-    """Field metadata: inclusive range ``[lo, hi]`` and/or an exclusive lower bound ``gt``."""
-    return {"lo": lo, "hi": hi, "gt": gt, "unit": unit}
+def limits(lo: float | None = None, hi: float | None = None, *, gt: float | None = None, unit: str = "",
+           doc: str = "") -> dict[str, Any]:
+    """Field metadata: inclusive range ``[lo, hi]`` and/or an exclusive lower bound ``gt``, the unit of the value
+    (empty: dimensionless, or not a number) and a one-line meaning (``doc``, rendered into docs/profiles.md)."""
+    return {"lo": lo, "hi": hi, "gt": gt, "unit": unit, "doc": doc}
 
 
-def _f(default: Any, lo: float | None = None, hi: float | None = None, *, gt: float | None = None, unit: str = "") -> Any:
+def _f(default: Any, lo: float | None = None, hi: float | None = None, *, gt: float | None = None, unit: str = "",
+       doc: str = "") -> Any:
     if isinstance(default, (list, dict)):
-        return field(default_factory=lambda: default, metadata=limits(lo, hi, gt=gt, unit=unit))
-    return field(default=default, metadata=limits(lo, hi, gt=gt, unit=unit))
+        return field(default_factory=lambda: default, metadata=limits(lo, hi, gt=gt, unit=unit, doc=doc))
+    return field(default=default, metadata=limits(lo, hi, gt=gt, unit=unit, doc=doc))
 
 
 Vec3 = tuple[float, float, float]
@@ -55,30 +58,45 @@ class CameraConfig:
     ``kinect2`` / ``realsense`` are live devices.
     """
 
-    type: Literal["synthetic", "mcap", "bag", "kinect2", "realsense"] = "synthetic"
-    scenario: Literal["thesis-xyz", "lissajous", "steps", "still", "teleport"] = "thesis-xyz"
-    duration_s: float | None = _f(None, gt=0.0, hi=3600.0, unit="s")
-    fps_hz: float = _f(30.0, gt=0.0, hi=120.0, unit="Hz")
-    seed: int = _f(0, 0, 2**31 - 1)
-    noise_scale: float = _f(1.0, 0.0, 10.0)
-    path: str | None = None
-    depth_topic: str | None = None
-    serial: str | None = None
-    pipeline: Literal["cpu", "opengl", "opencl", "cuda"] = "cpu"
-    depth_topic_name: str = "/kinect2/sd/image_depth_rect"
-    info_topic_name: str = "/kinect2/sd/camera_info"
-    # pace a recorded or synthetic stream at its own clock, dropping (and counting) frames the consumer is late for
-    realtime: bool = False
-    registered_color: bool = False  # kinect2: also record colour registered to the depth image
+    type: Literal["synthetic", "mcap", "bag", "kinect2", "realsense"] = _f(
+        "synthetic", doc="the camera backend: a rendered scene, a recording (MCAP or ROS bag, `path`), or a live "
+                         "Kinect v2 / RealSense")
+    scenario: Literal["thesis-xyz", "lissajous", "steps", "still", "teleport"] = _f(
+        "thesis-xyz", doc="synthetic: the scripted fingertip motion (follow/cameras/scenarios.py)")
+    duration_s: float | None = _f(None, gt=0.0, hi=3600.0, unit="s",
+                                  doc="stream length: synthetic, the frames stamped before it (null: the scenario's "
+                                      "own length); kinect2 / realsense, stop after it (null: until stopped)")
+    fps_hz: float = _f(30.0, gt=0.0, hi=120.0, unit="Hz",
+                       doc="frame rate of the synthetic camera and of a RealSense stream; a paced stream (`realtime`) "
+                           "drops frames more than 1/fps_hz late")
+    seed: int = _f(0, 0, 2**31 - 1, doc="synthetic: seed of the depth noise (frame k's noise is drawn from seed and k)")
+    noise_scale: float = _f(1.0, 0.0, 10.0, doc="synthetic: multiplier of every Kinect-like noise strength (0: no "
+                                                "noise, only the range limits)")
+    path: str | None = _f(None, doc="mcap / bag: the recording to play; realsense: a RealSense .bag to play instead "
+                                    "of a device")
+    depth_topic: str | None = _f(None, doc="mcap / bag: the depth topic to play (null: chosen by schema)")
+    serial: str | None = _f(None, doc="kinect2 / realsense: the device's serial number (null: the first one found)")
+    pipeline: Literal["cpu", "opengl", "opencl", "cuda"] = _f("cpu", doc="kinect2: libfreenect2's depth pipeline")
+    depth_topic_name: str = _f("/kinect2/sd/image_depth_rect",
+                               doc="the depth topic `follow record` and a live run with depth write (rvl: this "
+                                   "+ /compressedDepth)")
+    info_topic_name: str = _f("/kinect2/sd/camera_info", doc="the sensor_msgs/CameraInfo topic written beside it")
+    realtime: bool = _f(False, doc="pace a recorded or synthetic stream at its own clock, dropping (and counting) "
+                                   "frames the consumer is late for")
+    registered_color: bool = _f(False, doc="kinect2: also record colour registered to the depth image")
     # how `follow record` stores that colour: "raw" bgra8 sensor_msgs/Image (868 KB a frame), or "jpeg"
     # CompressedImage "bgr8; jpeg compressed bgr8" on <colour topic>/compressed (≈ 48 KB, ≈ 2 ms CPU; lossy)
-    color_format: Literal["raw", "jpeg"] = "raw"
-    color_jpeg_quality: int = _f(90, 1, 100)
+    color_format: Literal["raw", "jpeg"] = _f(
+        "raw", doc="how `follow record` stores that colour: raw bgra8 sensor_msgs/Image, or jpeg CompressedImage "
+                   "(lossy)")
+    color_jpeg_quality: int = _f(90, 1, 100, doc="JPEG quality of `color_format: jpeg`")
     # how `follow record` stores depth: "raw" sensor_msgs/Image, or "rvl" lossless compressedDepth (≈40 % smaller files)
-    depth_format: Literal["raw", "rvl"] = "raw"
-    stream_width_px: int = _f(0, 0, 4096)  # realsense: depth stream size (0: the device's default)
-    stream_height_px: int = _f(0, 0, 4096)
-    timeout_s: float = _f(5.0, gt=0.0, hi=120.0, unit="s")  # live devices: no frame this long is an error
+    depth_format: Literal["raw", "rvl"] = _f(
+        "raw", doc="how `follow record` stores depth: raw sensor_msgs/Image, or rvl lossless compressedDepth "
+                   "CompressedImage")
+    stream_width_px: int = _f(0, 0, 4096, unit="px", doc="realsense: depth stream width (0: the device's default)")
+    stream_height_px: int = _f(0, 0, 4096, unit="px", doc="realsense: depth stream height (0: the device's default)")
+    timeout_s: float = _f(5.0, gt=0.0, hi=120.0, unit="s", doc="kinect2 / realsense: no frame this long is an error")
 
 
 # ---------------------------------------------------------------- perception
@@ -86,35 +104,36 @@ class CameraConfig:
 class CropConfig:
     """Depth limits (kinect2_bridge's min_depth / max_depth), metres along the optical axis."""
 
-    enabled: bool = True
-    min_depth_m: float = _f(0.5, 0.0, 20.0, unit="m")
-    max_depth_m: float = _f(1.85, gt=0.0, hi=20.0, unit="m")
+    enabled: bool = _f(True, doc="keep only points between min_depth_m and max_depth_m")
+    min_depth_m: float = _f(0.5, 0.0, 20.0, unit="m", doc="nearest depth kept (below max_depth_m)")
+    max_depth_m: float = _f(1.85, gt=0.0, hi=20.0, unit="m", doc="farthest depth kept")
 
 
 @dataclass(frozen=True)
 class VoxelConfig:
     """PCL VoxelGrid: one centroid per occupied cube of side ``leaf_m``."""
 
-    enabled: bool = False
-    leaf_m: float = _f(0.01, 0.0005, 1.0, unit="m")
+    enabled: bool = _f(False, doc="run the VoxelGrid")
+    leaf_m: float = _f(0.01, 0.0005, 1.0, unit="m", doc="side of a voxel")
 
 
 @dataclass(frozen=True)
 class RorConfig:
     """PCL RadiusOutlierRemoval: keep points with at least ``min_neighbors`` others within ``radius_m``."""
 
-    enabled: bool = False
-    radius_m: float = _f(0.02, gt=0.0, hi=2.0, unit="m")
-    min_neighbors: int = _f(14, 1, 10000)
+    enabled: bool = _f(False, doc="run the RadiusOutlierRemoval")
+    radius_m: float = _f(0.02, gt=0.0, hi=2.0, unit="m", doc="neighbourhood radius")
+    min_neighbors: int = _f(14, 1, 10000, unit="points", doc="neighbours a point needs within radius_m to be kept")
 
 
 @dataclass(frozen=True)
 class SorConfig:
     """PCL StatisticalOutlierRemoval: meanK = ``k``, stddev multiplier = ``std_mul``."""
 
-    enabled: bool = False
-    k: int = _f(25, 1, 1000)
-    std_mul: float = _f(1.0, 0.0, 100.0)
+    enabled: bool = _f(False, doc="run the StatisticalOutlierRemoval")
+    k: int = _f(25, 1, 1000, unit="points", doc="neighbours of each point its mean distance is taken over (PCL meanK)")
+    std_mul: float = _f(1.0, 0.0, 100.0, doc="points farther than mean + std_mul × stddev of those distances are "
+                                             "removed (PCL stddev multiplier)")
 
 
 @dataclass(frozen=True)
@@ -128,13 +147,19 @@ class NearestConfig:
     border are not chosen (fast backend; fragments cut by the border).
     """
 
-    method: Literal["raw", "robust"] = "raw"
-    support_radius_m: float = _f(0.015, gt=0.0, hi=0.5, unit="m")
-    min_support: int = _f(30, 1, 100000)
-    refine_radius_m: float = _f(0.008, 0.0, 0.5, unit="m")
-    min_confidence: float = _f(0.0, 0.0, 1.0)
-    min_support_fraction: float = _f(0.0, 0.0, 1.0)
-    border_margin_px: int = _f(0, 0, 1000)
+    method: Literal["raw", "robust"] = _f("raw", doc="raw: the point nearest the camera; robust: the nearest "
+                                                     "supported surface point, refined")
+    support_radius_m: float = _f(0.015, gt=0.0, hi=0.5, unit="m", doc="robust: radius the support is counted in")
+    min_support: int = _f(30, 1, 100000, unit="points", doc="robust: valid points a candidate needs within "
+                                                            "support_radius_m")
+    refine_radius_m: float = _f(0.008, 0.0, 0.5, unit="m", doc="robust: the target is refined over the points "
+                                                               "within this radius (0: no refinement)")
+    min_confidence: float = _f(0.0, 0.0, 1.0, doc="robust: a target with a lower confidence (0.5 at exactly the "
+                                                  "support needed, 1 at twice it) is refused")
+    min_support_fraction: float = _f(0.0, 0.0, 1.0, doc="robust: the support needed is at least this fraction of "
+                                                        "what an ideal camera-facing surface gives at that depth")
+    border_margin_px: int = _f(0, 0, 1000, unit="px", doc="fast backend: candidates this close to the image border "
+                                                          "are not chosen")
 
 
 @dataclass(frozen=True)
@@ -151,13 +176,15 @@ class TrackingConfig:
     gate gives way to the nearest at once.
     """
 
-    enabled: bool = False
-    switch_margin_m: float = _f(0.015, 0.0, 0.5, unit="m")
-    switch_frames: int = _f(3, 1, 1000)
-    gate_radius_m: float = _f(0.04, gt=0.0, hi=1.0, unit="m")
-    separation_m: float = _f(0.02, gt=0.0, hi=0.5, unit="m")
-    window_m: float = _f(0.05, gt=0.0, hi=1.0, unit="m")
-    max_candidates: int = _f(8, 1, 64)
+    enabled: bool = _f(False, doc="keep following one fingertip among candidates at nearly the same range")
+    switch_margin_m: float = _f(0.015, 0.0, 0.5, unit="m", doc="how much nearer another candidate must be to take "
+                                                               "over (below window_m)")
+    switch_frames: int = _f(3, 1, 1000, unit="frames", doc="consecutive frames it must stay that much nearer")
+    gate_radius_m: float = _f(0.04, gt=0.0, hi=1.0, unit="m", doc="the followed tip's match is the nearest candidate "
+                                                                  "within this distance of where it was")
+    separation_m: float = _f(0.02, gt=0.0, hi=0.5, unit="m", doc="candidates are at least this far apart (3-D)")
+    window_m: float = _f(0.05, gt=0.0, hi=1.0, unit="m", doc="candidates lie within this of the nearest one's range")
+    max_candidates: int = _f(8, 1, 64, unit="candidates", doc="at most this many candidates a frame")
 
     def __post_init__(self) -> None:
         if self.enabled and self.window_m <= self.switch_margin_m:
@@ -170,7 +197,8 @@ class TrackingConfig:
 class PerceptionConfig:
     """Cloud filters and target choice. ``exact`` follows PCL's semantics; ``fast`` works on the organized image."""
 
-    backend: Literal["exact", "fast"] = "exact"
+    backend: Literal["exact", "fast"] = _f("exact", doc="exact: PCL's semantics on the cloud; fast: works on the "
+                                                        "organized depth image")
     crop: CropConfig = field(default_factory=CropConfig)
     voxel: VoxelConfig = field(default_factory=VoxelConfig)
     ror: RorConfig = field(default_factory=RorConfig)
@@ -184,13 +212,17 @@ class PerceptionConfig:
 class SmoothingConfig:
     """Target smoothing before planning: none, One Euro (Casiez 2012) or a constant-velocity Kalman filter."""
 
-    type: Literal["none", "one_euro", "kalman"] = "none"
-    min_cutoff_hz: float = _f(1.0, gt=0.0, hi=100.0, unit="Hz")
-    beta: float = _f(0.0, 0.0, 1000.0)
-    d_cutoff_hz: float = _f(1.0, gt=0.0, hi=100.0, unit="Hz")
-    process_accel_m_s2: float = _f(2.0, gt=0.0, hi=1000.0, unit="m/s²")
-    measurement_noise_m: float = _f(0.002, gt=0.0, hi=1.0, unit="m")
-    predict_s: float = _f(0.0, 0.0, 1.0, unit="s")
+    type: Literal["none", "one_euro", "kalman"] = _f("none", doc="the smoother applied to the mapped goal position")
+    min_cutoff_hz: float = _f(1.0, gt=0.0, hi=100.0, unit="Hz", doc="one_euro: cutoff at rest (lower: less jitter)")
+    beta: float = _f(0.0, 0.0, 1000.0, unit="Hz/(m/s)", doc="one_euro: cutoff rise with speed, f_c = min_cutoff_hz "
+                                                            "+ beta × speed (higher: less lag in motion)")
+    d_cutoff_hz: float = _f(1.0, gt=0.0, hi=100.0, unit="Hz", doc="one_euro: cutoff of the speed estimate")
+    process_accel_m_s2: float = _f(2.0, gt=0.0, hi=1000.0, unit="m/s²", doc="kalman: standard deviation of the "
+                                                                            "target's white acceleration")
+    measurement_noise_m: float = _f(0.002, gt=0.0, hi=1.0, unit="m", doc="kalman: standard deviation of a measured "
+                                                                         "position")
+    predict_s: float = _f(0.0, 0.0, 1.0, unit="s", doc="kalman: predict the output this much further ahead (on top "
+                                                       "of the arm's command → motion delay)")
 
 
 @dataclass(frozen=True)
@@ -201,11 +233,15 @@ class MappingConfig:
     the target point itself (``mode: absolute``). ``deadband_m``: a new goal only when the target moved this far.
     """
 
-    axis_map: Mat3 = ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0))
-    extrinsic: Mat4 | None = None
-    mode: Literal["relative", "absolute"] = "relative"
-    scale: float = _f(1.0, gt=0.0, hi=10.0)
-    deadband_m: float = _f(0.01, 0.0, 0.5, unit="m")
+    axis_map: Mat3 = field(default=((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)), metadata=limits(
+        doc="3×3 rotation, Δp_robot = axis_map · Δp_camera (default: the thesis' set-up)"))
+    extrinsic: Mat4 | None = field(default=None, metadata=limits(
+        unit="m", doc="4×4 T_base_camera (row-major, translation in m); replaces axis_map (null: none)"))
+    mode: Literal["relative", "absolute"] = _f("relative", doc="relative: the target's motion since the first frame "
+                                                              "moves the start TCP; absolute: the extrinsic maps the "
+                                                              "target point itself")
+    scale: float = _f(1.0, gt=0.0, hi=10.0, doc="relative: multiplier of the mapped motion")
+    deadband_m: float = _f(0.01, 0.0, 0.5, unit="m", doc="a new goal only when the target moved this far")
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
 
 
@@ -221,15 +257,22 @@ class PlannerConfig:
     how long ``servo`` carries a goal on at its estimated velocity (0: it stops at each goal).
     """
 
-    type: Literal["direct", "cartesian", "timeparam", "servo"] = "direct"
-    eef_step_m: float = _f(0.01, gt=0.0, hi=0.5, unit="m")
-    jump_threshold: float = _f(1.7, 0.0, 100.0)
-    velocity_scaling: float = _f(1.0, gt=0.0, hi=1.0)
-    acceleration_scaling: float = _f(1.0, gt=0.0, hi=1.0)
-    max_jerk_rad_s3: float = _f(100.0, gt=0.0, hi=100000.0, unit="rad/s³")
-    waypoint_tolerance_rad: float = _f(0.01, gt=0.0, hi=1.0, unit="rad")
-    accel_margin: float = _f(0.8, gt=0.0, hi=1.0)
-    goal_extrapolation_s: float = _f(0.0, 0.0, 1.0, unit="s")
+    type: Literal["direct", "cartesian", "timeparam", "servo"] = _f("direct", doc="the planner (follow/planning/)")
+    eef_step_m: float = _f(0.01, gt=0.0, hi=0.5, unit="m", doc="cartesian / timeparam: largest position step between "
+                                                               "path waypoints")
+    jump_threshold: float = _f(1.7, 0.0, 100.0, doc="cartesian / timeparam: a joint step larger than this × the mean "
+                                                    "step ends the path (0: no test)")
+    velocity_scaling: float = _f(1.0, gt=0.0, hi=1.0, doc="timeparam / servo: fraction of the envelope's joint speed "
+                                                          "limits planned with")
+    acceleration_scaling: float = _f(1.0, gt=0.0, hi=1.0, doc="timeparam / servo: fraction of the envelope's joint "
+                                                              "acceleration limit planned with")
+    max_jerk_rad_s3: float = _f(100.0, gt=0.0, hi=100000.0, unit="rad/s³", doc="servo: joint jerk limit")
+    waypoint_tolerance_rad: float = _f(0.01, gt=0.0, hi=1.0, unit="rad",
+                                       doc="cartesian: the next waypoint once every joint is this close to the current "
+                                           "one")
+    accel_margin: float = _f(0.8, gt=0.0, hi=1.0, doc="timeparam: fraction of the acceleration limit toppra plans with")
+    goal_extrapolation_s: float = _f(0.0, 0.0, 1.0, unit="s", doc="servo: how long a goal is carried on at its "
+                                                                  "estimated velocity (0: stop at each goal)")
 
 
 # ---------------------------------------------------------------- robot
@@ -237,34 +280,51 @@ class PlannerConfig:
 class RobotConfig:
     """The arm: model (DH table), backend, start joints and servoJ behaviour."""
 
-    type: Literal["sim", "rtde"] = "sim"
-    model: Literal["UR3", "UR5", "UR10", "UR3e", "UR5e", "UR10e"] = "UR5"
-    host: str | None = None
-    control_period_s: float = _f(0.002, 0.001, 0.05, unit="s")
-    q_start_deg: Vec6 = (30.0, -90.0, 90.0, -90.0, -90.0, 0.0)
-    max_joint_speed_rad_s: float = _f(math.pi, gt=0.0, hi=2 * math.pi, unit="rad/s")
-    max_joint_accel_rad_s2: float = _f(15.0, gt=0.0, hi=100.0, unit="rad/s²")
+    type: Literal["sim", "rtde"] = _f("sim", doc="sim: the simulated UR; rtde: a real UR controller over ur_rtde")
+    model: Literal["UR3", "UR5", "UR10", "UR3e", "UR5e", "UR10e"] = _f("UR5", doc="the arm's kinematics (DH table) "
+                                                                                  "and joint limits")
+    host: str | None = _f(None, doc='rtde: the controller, "HOST" or "rtde://HOST"')
+    control_period_s: float = _f(0.002, 0.001, 0.05, unit="s", doc="control period of the simulator (a live rtde "
+                                                                   "session runs at the controller's rate)")
+    q_start_deg: Vec6 = field(default=(30.0, -90.0, 90.0, -90.0, -90.0, 0.0), metadata=limits(
+        unit="°", doc="start joints of a replay and of --move-to-start; a synthetic recording's reference starts at "
+                      "their TCP"))
+    max_joint_speed_rad_s: float = _f(math.pi, gt=0.0, hi=2 * math.pi, unit="rad/s",
+                                      doc="joint speed limit (the lower of this and the model's)")
+    max_joint_accel_rad_s2: float = _f(15.0, gt=0.0, hi=100.0, unit="rad/s²", doc="joint acceleration limit")
     # servoJ's lookahead and gain (URScript manual ranges); the defaults are UR's own client library's and ROS drivers'
-    servoj_lookahead_s: float = _f(0.03, 0.03, 0.2, unit="s")
-    servoj_gain: float = _f(2000.0, 100.0, 2000.0)
+    servoj_lookahead_s: float = _f(0.03, 0.03, 0.2, unit="s", doc="servoJ lookahead time (sent to a real UR; the "
+                                                                  "simulated arm's law uses it too)")
+    servoj_gain: float = _f(2000.0, 100.0, 2000.0, doc="servoJ gain (sent to a real UR; the simulated arm's law uses "
+                                                       "it too)")
     # the simulated arm: "servoj" answers as a UR's servoJ does (transport delay, then the lookahead/gain law, joint
     # speed and acceleration limits: follow/servoj.py); "ideal" moves the instant it is told (within
     # the profile's speed and acceleration limits) after a pure delay of sim_latency_s
-    sim_plant: Literal["servoj", "ideal"] = "servoj"
+    sim_plant: Literal["servoj", "ideal"] = _f("servoj", doc="sim: servoj answers as a UR's servoJ does; ideal moves "
+                                                             "as told after a pure delay of sim_latency_s")
     # command → motion delay of the simulated arm, s: ≈ 35 ms on a UR5 (field reports). For "servoj" it is the
     # transport delay plus the lookahead (the law's lag), so it must be ≥ servoj_lookahead_s
-    sim_latency_s: float = _f(0.035, 0.0, 0.5, unit="s")
+    sim_latency_s: float = _f(0.035, 0.0, 0.5, unit="s", doc="sim: command → motion delay of the simulated arm "
+                                                             "(servoj: ≥ servoj_lookahead_s)")
     # the arm's command → motion delay that the lead bound and the target prediction use, s: None (default)
     # identifies it online from the robot's own feedback (follow/latency.py); a number fixes it
-    arm_delay_s: float | None = _f(None, 0.0, 0.5, unit="s")
-    q_min_deg: Vec6 | None = None
-    q_max_deg: Vec6 | None = None
+    arm_delay_s: float | None = _f(None, 0.0, 0.5, unit="s", doc="the arm's command → motion delay the lead bound "
+                                                                 "and the prediction use (null: identified online)")
+    q_min_deg: Vec6 | None = field(default=None, metadata=limits(
+        unit="°", doc="lower joint limits, narrowing the model's (null: the model's)"))
+    q_max_deg: Vec6 | None = field(default=None, metadata=limits(
+        unit="°", doc="upper joint limits, narrowing the model's (null: the model's)"))
     # rtde backend (host: "HOST" or "rtde://HOST"; the ports are UR's fixed 29999 / 30003 / 30004)
-    rtde_frequency_hz: float | None = _f(None, gt=0.0, hi=500.0, unit="Hz")  # None: 500 e-Series, 125 CB3
-    rtde_watchdog_hz: float = _f(20.0, 1.0, 500.0, unit="Hz")  # the program stops after 1/f s without a command
-    rtde_connect_timeout_s: float = _f(2.0, gt=0.0, hi=60.0, unit="s")
-    rtde_data_timeout_s: float = _f(0.05, gt=0.0, hi=5.0, unit="s")  # no fresh RTDE package this long: error
-    rtde_servo_stop_accel_m_s2: float = _f(10.0, gt=0.0, hi=40.0, unit="m/s²")
+    rtde_frequency_hz: float | None = _f(None, gt=0.0, hi=500.0, unit="Hz",
+                                         doc="rtde: servo rate (null: 500 on e-Series, 125 on CB3)")
+    rtde_watchdog_hz: float = _f(20.0, 1.0, 500.0, unit="Hz", doc="rtde: the program stops after 1/f s without a "
+                                                                  "command")
+    rtde_connect_timeout_s: float = _f(2.0, gt=0.0, hi=60.0, unit="s", doc="rtde: longest wait for the controller to "
+                                                                           "answer when connecting")
+    rtde_data_timeout_s: float = _f(0.05, gt=0.0, hi=5.0, unit="s", doc="rtde: no fresh RTDE package this long is "
+                                                                        "an error")
+    rtde_servo_stop_accel_m_s2: float = _f(10.0, gt=0.0, hi=40.0, unit="m/s²", doc="rtde: deceleration of the "
+                                                                                   "servoStop that ends a session")
 
 
 # ---------------------------------------------------------------- safety
@@ -272,16 +332,24 @@ class RobotConfig:
 class SafetyConfig:
     """The envelope every command passes, whatever the planner."""
 
-    workspace_min_m: Vec3 = (-0.8, -0.8, 0.05)
-    workspace_max_m: Vec3 = (0.8, 0.8, 1.0)
-    max_tcp_speed_m_s: float = _f(0.25, gt=0.0, hi=1.0, unit="m/s")
-    joint_limit_margin_rad: float = _f(0.05, 0.0, 1.0, unit="rad")
-    joint_velocity_fraction: float = _f(0.95, gt=0.0, hi=1.0)
-    joint_accel_fraction: float = _f(0.95, gt=0.0, hi=1.0)
-    singularity_slow_from: float = _f(17.0, gt=1.0, hi=1e6)
-    singularity_halt_at: float = _f(30.0, gt=1.0, hi=1e6)
-    stale_target_s: float = _f(0.1, gt=0.0, hi=10.0, unit="s")
-    workspace_margin_m: float = _f(0.01, 0.0, 0.2, unit="m")
+    workspace_min_m: Vec3 = field(default=(-0.8, -0.8, 0.05), metadata=limits(
+        unit="m", doc="lower corner of the TCP box, robot base frame"))
+    workspace_max_m: Vec3 = field(default=(0.8, 0.8, 1.0), metadata=limits(
+        unit="m", doc="upper corner of the TCP box, robot base frame"))
+    max_tcp_speed_m_s: float = _f(0.25, gt=0.0, hi=1.0, unit="m/s", doc="TCP speed cap, on the commands and on the "
+                                                                        "arm's measured motion")
+    joint_limit_margin_rad: float = _f(0.05, 0.0, 1.0, unit="rad", doc="setpoints are clamped this far inside the "
+                                                                       "joint limits")
+    joint_velocity_fraction: float = _f(0.95, gt=0.0, hi=1.0, doc="fraction of the joint speed limits the envelope "
+                                                                  "allows")
+    joint_accel_fraction: float = _f(0.95, gt=0.0, hi=1.0, doc="fraction of robot.max_joint_accel_rad_s2 the "
+                                                               "envelope allows")
+    singularity_slow_from: float = _f(17.0, gt=1.0, hi=1e6, doc="Jacobian condition number from which motion toward "
+                                                                "a singularity slows (below singularity_halt_at)")
+    singularity_halt_at: float = _f(30.0, gt=1.0, hi=1e6, doc="Jacobian condition number at which it halts")
+    stale_target_s: float = _f(0.1, gt=0.0, hi=10.0, unit="s", doc="no fresh target for this long: the arm "
+                                                                   "decelerates to rest")
+    workspace_margin_m: float = _f(0.01, 0.0, 0.2, unit="m", doc="setpoints are clamped into the box shrunk by this")
 
 
 # ---------------------------------------------------------------- run
@@ -289,19 +357,22 @@ class SafetyConfig:
 class RunConfig:
     """Pacing: ``rate`` 0 plays as fast as possible (simulated time follows the recording), 1.0 real time."""
 
-    rate: float = _f(0.0, 0.0, 100.0)
-    max_frames: int | None = _f(None, 1, 10**9)
-    log_every_cycle: bool = True
+    rate: float = _f(0.0, 0.0, 100.0, unit="× real time", doc="replay pacing (0: as fast as possible)")
+    max_frames: int | None = _f(None, 1, 10**9, unit="frames", doc="replay: stop after this many frames (null: all)")
+    log_every_cycle: bool = _f(True, doc="live: write every control cycle to the run (false: the newest one each "
+                                         "time the loop's log is drained)")
     # live loop (`follow follow`): no target for this long ends the session with a controlled stop (None: never)
-    target_loss_stop_s: float | None = _f(2.0, gt=0.0, hi=3600.0, unit="s")
+    target_loss_stop_s: float | None = _f(2.0, gt=0.0, hi=3600.0, unit="s",
+                                          doc="live: no target for this long ends the session with a controlled "
+                                              "stop (null: never)")
 
 
 @dataclass(frozen=True)
 class Profile:
     """A whole, resolved profile."""
 
-    name: str = "default"
-    description: str = ""
+    name: str = _f("default", doc="the profile's name (a file that sets none: its file name without .yaml)")
+    description: str = _f("", doc="one line for `follow profiles list` (not inherited through extends)")
     camera: CameraConfig = field(default_factory=CameraConfig)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     mapping: MappingConfig = field(default_factory=MappingConfig)

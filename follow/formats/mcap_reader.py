@@ -4,7 +4,7 @@ stop cleanly at the last complete record of a truncated file."""
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,7 +22,12 @@ from mcap.stream_reader import StreamReader
 
 from follow.errors import ConfigError, RecordingError
 from follow.formats import rosmsg
-from follow.formats.topics import COMPRESSED_DEPTH_SUFFIX, DEPTH_IMAGE_TYPES, TRUE_TIP_TOPIC, base_image_topic
+from follow.formats.topics import (
+    COMPRESSED_DEPTH_SUFFIX,
+    TRUE_TIP_TOPIC,
+    base_image_topic,
+    compressed_depth_topic,
+)
 from follow.frames import CameraInfo, DepthFrame, FloatArray
 
 log = logging.getLogger(__name__)
@@ -150,44 +155,83 @@ def profile_yaml_of(path: str | Path) -> str | None:
     return read_metadata(path).get("follow.profile", {}).get("yaml")
 
 
-def choose_depth_topic(index: McapIndex, path: Path, depth_topic: str | None) -> tuple[str, str | None]:
-    """Pick the depth topic and its CameraInfo topic by schema (``depth_topic`` forces the choice).
+# ---------------------------------------------------------------- which topics hold the depth
+KINECT2_DEPTH_TOPIC = "/kinect2/sd/image_depth_rect"
+KINECT2_POINTS_TOPIC = "/kinect2/sd/points"
+# iai_kinect2's depth, best first: the rectified Image, its compressedDepth, the organized cloud of the same pixels
+KINECT2_DEPTH_TOPICS = (KINECT2_DEPTH_TOPIC, compressed_depth_topic(KINECT2_DEPTH_TOPIC), KINECT2_POINTS_TOPIC)
+DEPTH_TYPES = (rosmsg.IMAGE, rosmsg.COMPRESSED_IMAGE, rosmsg.POINT_CLOUD2)
 
-    Depth is a ``sensor_msgs/Image`` or a ``sensor_msgs/CompressedImage`` (compressedDepth rvl/png, 16-bit png). A
-    raw Image is preferred; a CompressedImage is chosen when it is the only depth (e.g. iai_kinect2's
-    ``…/image_depth_rect/compressedDepth``). The CameraInfo is the one beside the base image topic.
+
+def _listing(topics: Mapping[str, str]) -> str:
+    return ", ".join(f"{t} ({s or 'no schema'})" for t, s in sorted(topics.items())) or "none"
+
+
+def _named_depth(topic: str) -> bool:
+    return "depth" in topic.lower()
+
+
+def choose_depth_topic(topics: Mapping[str, str], forced: str | None = None, source: str | Path = "the recording") -> str:
+    """The depth topic of a recording, by schema over ``topics`` (topic → type name): the one rule of `follow replay`,
+    `follow view` and `follow import`, whatever the container (MCAP, ROS 1 or ROS 2 bag).
+
+    ``forced`` (``--depth-topic``) must be a ``sensor_msgs/Image``, ``CompressedImage`` or ``PointCloud2`` topic.
+    Otherwise the first of these that exists: iai_kinect2's depth (:data:`KINECT2_DEPTH_TOPICS`, in that order), the
+    Image named as depth, the CompressedImage named as depth (``…/compressedDepth`` before other transports), the
+    PointCloud2, the Image whatever its name. Several at the first step that has any are a ConfigError that names
+    them (choose with ``--depth-topic``). A PointCloud2 is a depth source for the importer only: the MCAP reader
+    refuses it with a hint to `follow import`.
     """
-    images = [t for t, s in index.topics.items() if s == rosmsg.IMAGE]
-    compressed = [t for t, s in index.topics.items() if s == rosmsg.COMPRESSED_IMAGE]
-    infos = [t for t, s in index.topics.items() if s == rosmsg.CAMERA_INFO]
-    if depth_topic is not None:
-        if depth_topic not in index.topics:
-            raise ConfigError(f"--depth-topic {depth_topic!r} is not in {path}",
-                              f"topics found: {', '.join(sorted(index.topics)) or 'none'}")
-        if index.topics[depth_topic] not in DEPTH_IMAGE_TYPES:
-            raise ConfigError(f"topic {depth_topic!r} in {path} is {index.topics[depth_topic] or 'schemaless'}, not an Image",
-                              f"depth Image / CompressedImage topics: {', '.join(images + compressed) or 'none'}")
-        chosen = depth_topic
-    else:
-        if not images and not compressed:
-            listing = ", ".join(f"{t} ({s or 'no schema'})" for t, s in sorted(index.topics.items())) or "none"
-            raise RecordingError(f"{path} has no depth image topic (sensor_msgs/msg/Image)", f"topics found: {listing}")
-        candidates = [t for t in images if "depth" in t.lower()]
-        if not candidates:
-            depth_compressed = [t for t in compressed if "depth" in t.lower()]
-            candidates = [t for t in depth_compressed if t.endswith(COMPRESSED_DEPTH_SUFFIX)] or depth_compressed
-        candidates = candidates or images
-        if not candidates:
-            raise RecordingError(f"{path} has no depth image topic (only CompressedImage topics not named as depth: "
-                                 f"{', '.join(sorted(compressed))})", "choose one with --depth-topic")
+    if forced is not None:
+        if forced not in topics:
+            raise ConfigError(f"--depth-topic {forced!r} is not in {source}", f"topics found: {_listing(topics)}")
+        if topics[forced] not in DEPTH_TYPES:
+            depth = sorted(t for t, s in topics.items() if s in DEPTH_TYPES)
+            raise ConfigError(f"topic {forced!r} in {source} is {topics[forced] or 'schemaless'}, not an Image, "
+                              f"CompressedImage or PointCloud2", f"depth topics: {', '.join(depth) or 'none'}")
+        return forced
+    for preferred in KINECT2_DEPTH_TOPICS:
+        if topics.get(preferred) in DEPTH_TYPES:
+            return preferred
+    images = sorted(t for t, s in topics.items() if s == rosmsg.IMAGE)
+    compressed = sorted(t for t, s in topics.items() if s == rosmsg.COMPRESSED_IMAGE)
+    clouds = sorted(t for t, s in topics.items() if s == rosmsg.POINT_CLOUD2)
+    depth_compressed = [t for t in compressed if _named_depth(t)]
+    steps = ([t for t in images if _named_depth(t)],
+             [t for t in depth_compressed if t.endswith(COMPRESSED_DEPTH_SUFFIX)] or depth_compressed, clouds)
+    for candidates in steps:
+        if len(candidates) == 1:
+            return candidates[0]
         if len(candidates) > 1:
-            raise ConfigError(f"{path} has several image topics: {', '.join(candidates)}",
+            raise ConfigError(f"{source} has several depth topics: {', '.join(candidates)}",
                               "choose one with --depth-topic")
-        chosen = candidates[0]
-    parent = base_image_topic(chosen).rsplit("/", 1)[0]
+    if len(images) == 1:
+        return images[0]
+    if images:
+        raise ConfigError(f"{source} has image topics but none is named as depth: {', '.join(images)}",
+                          "choose the depth one with --depth-topic")
+    hint = f"topics found: {_listing(topics)}"
+    if compressed:
+        hint += "; a CompressedImage of depth is found when its topic says depth, else choose it with --depth-topic"
+    raise RecordingError(f"{source} has no depth (no sensor_msgs/msg/Image or PointCloud2 topic)", hint)
+
+
+def choose_info_topic(topics: Mapping[str, str], depth_topic: str, forced: str | None = None,
+                      source: str | Path = "the recording") -> str | None:
+    """The ``sensor_msgs/CameraInfo`` topic of ``depth_topic``: ``forced`` (``--info-topic``), else the one in the
+    namespace of the image under the depth topic's transport (``…/image_depth_rect/compressedDepth`` →
+    ``…/camera_info``), else the only one; None when there is none, or several elsewhere."""
+    infos = sorted(t for t, s in topics.items() if s == rosmsg.CAMERA_INFO)
+    if forced is not None:
+        if topics.get(forced) != rosmsg.CAMERA_INFO:
+            raise ConfigError(f"--info-topic {forced!r} is not a CameraInfo topic of {source}",
+                              f"CameraInfo topics: {', '.join(infos) or 'none'}")
+        return forced
+    parent = base_image_topic(depth_topic).rsplit("/", 1)[0]
     same_ns = [t for t in infos if t.rsplit("/", 1)[0] == parent]
-    info_topic = (same_ns or infos)[0] if (same_ns or infos) else None
-    return chosen, info_topic
+    if same_ns:
+        return same_ns[0]
+    return infos[0] if len(infos) == 1 else None
 
 
 class RecordingReader:
@@ -197,14 +241,23 @@ class RecordingReader:
     def __init__(self, path: str | Path, depth_topic: str | None = None) -> None:
         self.path = Path(path)
         self.index = index_mcap(self.path)
-        self.depth_topic, self.info_topic = choose_depth_topic(self.index, self.path, depth_topic)
+        self.depth_topic = choose_depth_topic(self.index.topics, depth_topic, self.path)
         self.depth_type = self.index.topics[self.depth_topic]
+        if self.depth_type == rosmsg.POINT_CLOUD2:
+            raise RecordingError(f"{self.path} holds its depth as a PointCloud2 ({self.depth_topic})",
+                                 f"convert it into depth images with `follow import {self.path} -o REC.mcap`")
+        self.info_topic = choose_info_topic(self.index.topics, self.depth_topic, None, self.path)
         self.metadata = self.index.metadata
         self.skipped_frames = 0
         self._info = self._first_info()
 
     def _first_info(self) -> CameraInfo:
         if self.info_topic is None:
+            infos = sorted(t for t, s in self.index.topics.items() if s == rosmsg.CAMERA_INFO)
+            if infos:
+                raise RecordingError(f"{self.path} has depth on {self.depth_topic} and several CameraInfo topics, none "
+                                     f"in its namespace: {', '.join(infos)}",
+                                     f"choose one: `follow import {self.path} -o REC.mcap --info-topic TOPIC`")
             raise RecordingError(f"{self.path} has depth on {self.depth_topic} but no CameraInfo topic",
                                  "record the camera_info topic too, or import the file with intrinsics (`follow import`)")
         for _, _, _, msg in iter_messages(self.path, {self.info_topic}):

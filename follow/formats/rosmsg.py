@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from follow.frames import CameraInfo, DepthFrame, FloatArray
+from follow.geometry import matrix_to_quat
 
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
@@ -198,33 +199,11 @@ def point_msg(stamp_s: float, p_m: FloatArray, frame_id: str) -> Any:
                             point=t["geometry_msgs/msg/Point"](x=float(p_m[0]), y=float(p_m[1]), z=float(p_m[2])))
 
 
-def quat_xyzw(R: FloatArray) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of a rotation matrix (Shepperd's method; w ≥ 0)."""
-    m = np.asarray(R, dtype=np.float64)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = (0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s)
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = ((m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s)
-    else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = ((m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s)
-    v = np.array(q, dtype=np.float64)
-    v /= np.linalg.norm(v)
-    if v[3] < 0:
-        v = -v
-    return float(v[0]), float(v[1]), float(v[2]), float(v[3])
-
-
 def pose_msg(stamp_s: float, T: FloatArray, frame_id: str) -> Any:
-    """geometry_msgs/PoseStamped from a 4×4 transform (metres, unit quaternion)."""
+    """geometry_msgs/PoseStamped from a 4×4 transform (metres; the orientation as a unit quaternion x, y, z, w with
+    w ≥ 0, :func:`follow.geometry.matrix_to_quat`)."""
     t = typestore().types
-    qx, qy, qz, qw = quat_xyzw(np.asarray(T)[:3, :3])
+    qx, qy, qz, qw = matrix_to_quat(np.asarray(T)[:3, :3])
     pose = t["geometry_msgs/msg/Pose"](
         position=t["geometry_msgs/msg/Point"](x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
         orientation=t["geometry_msgs/msg/Quaternion"](x=float(qx), y=float(qy), z=float(qz), w=float(qw)))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -11,6 +12,10 @@ from follow.formats.mcap_recorder import McapRecorder, session_metadata
 from follow.formats.mcap_writer import chunk_compression_for
 from follow.frames import DepthFrame, FloatArray
 from follow.perception.tracking import TrackDecision
+
+if TYPE_CHECKING:
+    from follow.mapping import GoalUpdate
+    from follow.perception import Detection
 
 TARGET_TOPIC = "/follow/target"
 RAW_NEAREST_TOPIC = "/follow/raw_nearest"
@@ -73,6 +78,24 @@ class RunLog:
         self.recorder.write_pose(TCP_TOPIC, stamp_s, T_base_tool, BASE_FRAME)
         self.recorder.write_joints(JOINTS_TOPIC, stamp_s, q_rad, qd_rad_s)
         self.recorder.write_joints(COMMAND_TOPIC, stamp_s, q_command_rad)
+
+    def frame(self, stamp_s: float, detection: Detection, goal: GoalUpdate, stage_ms: dict[str, float],
+              arm_delay_s: float | None = None) -> None:
+        """Everything one processed frame produced, stamped ``stamp_s`` (the frame's stamp, s) — the one way a replay
+        and a live session log a frame: the target, the raw nearest point, the candidates and the tracker's decision
+        (those perception gave), the TCP goal when the mapping published one, and the frame's :meth:`timing`
+        (``stage_ms`` in ms, the detection's point counts, ``arm_delay_s`` in s or None)."""
+        if detection.point_m is not None:
+            self.target(stamp_s, detection.point_m)
+        if detection.raw_nearest_m is not None:
+            self.raw_nearest(stamp_s, detection.raw_nearest_m)
+        if detection.candidates_m is not None:
+            self.candidates(stamp_s, detection.candidates_m)
+        if detection.tracking is not None:
+            self.tracking(stamp_s, detection.tracking)
+        if goal.published and goal.T_base_goal is not None:
+            self.goal(stamp_s, goal.T_base_goal)
+        self.timing(stamp_s, stage_ms, detection.stage_points, arm_delay_s=arm_delay_s)
 
     def timing(self, stamp_s: float, stage_ms: dict[str, float], points: dict[str, int],
                arm_delay_s: float | None = None) -> None:

@@ -4,7 +4,9 @@ The depth comes from a ``sensor_msgs/Image`` topic (16UC1 / mono16 millimetres o
 ``sensor_msgs/CompressedImage`` of depth (compressed_depth_image_transport's ``compressedDepth`` rvl / png, e.g.
 iai_kinect2's ``/kinect2/sd/image_depth_rect/compressedDepth``, or a 16-bit ``png``) with the
 ``sensor_msgs/CameraInfo`` of its namespace, or from a ``sensor_msgs/PointCloud2`` (iai_kinect2's
-``/kinect2/sd/points``), converted to a depth image. ``--depth-topic`` / ``--info-topic`` override the choice.
+``/kinect2/sd/points``), converted to a depth image. The topics are chosen by
+:func:`follow.formats.mcap_reader.choose_depth_topic` / :func:`~follow.formats.mcap_reader.choose_info_topic`, the
+rule `follow replay` applies too; ``--depth-topic`` / ``--info-topic`` override the choice.
 """
 
 from __future__ import annotations
@@ -16,67 +18,15 @@ from typing import Any
 
 import numpy as np
 
-from follow.errors import ConfigError, RecordingError
 from follow.formats import rosmsg
 from follow.formats.bags import McapMessages, MessageSource, RosbagsMessages
-from follow.formats.topics import COMPRESSED_DEPTH_SUFFIX, base_image_topic
+from follow.formats.mcap_reader import choose_depth_topic, choose_info_topic
 from follow.frames import CameraInfo, DepthFrame
 from follow.importers.base import ImportOptions, MissingIntrinsicsError
 from follow.importers.intrinsics import Intrinsics, load_intrinsics
 from follow.importers.pointcloud import CloudError, as_millimetres_if_exact, cloud_to_depth, cloud_xyz
 
 log = logging.getLogger(__name__)
-
-KINECT2_DEPTH_TOPIC = "/kinect2/sd/image_depth_rect"
-KINECT2_POINTS_TOPIC = "/kinect2/sd/points"
-DEPTH_TYPES = (rosmsg.IMAGE, rosmsg.COMPRESSED_IMAGE, rosmsg.POINT_CLOUD2)
-
-def _listing(topics: dict[str, str]) -> str:
-    return ", ".join(f"{t} ({s or 'no schema'})" for t, s in sorted(topics.items())) or "none"
-
-
-def choose_depth_topic(src: Path, topics: dict[str, str], forced: str | None) -> str:
-    """The depth topic: ``forced``, else iai_kinect2's names (raw, then compressedDepth, then the cloud), else the only
-    depth-named Image, else the only depth-named CompressedImage (``…/compressedDepth`` first), else the only cloud."""
-    if forced is not None:
-        if forced not in topics:
-            raise ConfigError(f"--depth-topic {forced!r} is not in {src}", f"topics found: {_listing(topics)}")
-        if topics[forced] not in DEPTH_TYPES:
-            raise ConfigError(f"topic {forced!r} in {src} is {topics[forced] or 'schemaless'}",
-                              "give a sensor_msgs/msg/Image, CompressedImage or PointCloud2 topic")
-        return forced
-    images = sorted(t for t, s in topics.items() if s == rosmsg.IMAGE)
-    compressed = sorted(t for t, s in topics.items() if s == rosmsg.COMPRESSED_IMAGE and "depth" in t.lower())
-    clouds = sorted(t for t, s in topics.items() if s == rosmsg.POINT_CLOUD2)
-    if not images and not clouds and not compressed:
-        raise RecordingError(f"{src} has no depth (no sensor_msgs/msg/Image or PointCloud2 topic)",
-                             f"topics found: {_listing(topics)}")
-    for preferred in (KINECT2_DEPTH_TOPIC, KINECT2_DEPTH_TOPIC + COMPRESSED_DEPTH_SUFFIX, KINECT2_POINTS_TOPIC):
-        if preferred in topics and topics[preferred] in DEPTH_TYPES:
-            return preferred
-    compressed_depth = [t for t in compressed if t.endswith(COMPRESSED_DEPTH_SUFFIX)] or compressed
-    for candidates in ([t for t in images if "depth" in t.lower()], compressed_depth, clouds):
-        if len(candidates) == 1:
-            return candidates[0]
-        if len(candidates) > 1:
-            raise ConfigError(f"{src} has several depth topics: {', '.join(candidates)}", "choose one with --depth-topic")
-    raise ConfigError(f"{src} has image topics but none is named as depth: {', '.join(images)}",
-                      "choose the depth one with --depth-topic")
-
-
-def choose_info_topic(src: Path, topics: dict[str, str], depth_topic: str, forced: str | None) -> str | None:
-    """The CameraInfo topic: ``forced``, else the one in the depth topic's namespace, else the only one."""
-    infos = sorted(t for t, s in topics.items() if s == rosmsg.CAMERA_INFO)
-    if forced is not None:
-        if topics.get(forced) != rosmsg.CAMERA_INFO:
-            raise ConfigError(f"--info-topic {forced!r} is not a CameraInfo topic of {src}",
-                              f"CameraInfo topics: {', '.join(infos) or 'none'}")
-        return forced
-    parent = base_image_topic(depth_topic).rsplit("/", 1)[0]
-    same_ns = [t for t in infos if t.rsplit("/", 1)[0] == parent]
-    if same_ns:
-        return same_ns[0]
-    return infos[0] if len(infos) == 1 else None
 
 
 def camera_info_of(msg: Any) -> CameraInfo | None:
@@ -106,10 +56,10 @@ class BagDepth:
         self.kind = kind
         self._source = source
         self._options = options
-        self.depth_topic = choose_depth_topic(src, source.topics, options.depth_topic)
+        self.depth_topic = choose_depth_topic(source.topics, options.depth_topic, src)
         self.depth_type = source.topics[self.depth_topic]
         self.is_cloud = self.depth_type == rosmsg.POINT_CLOUD2
-        self.info_topic = choose_info_topic(src, source.topics, self.depth_topic, options.info_topic)
+        self.info_topic = choose_info_topic(source.topics, self.depth_topic, options.info_topic, src)
         given = load_intrinsics(options.intrinsics_file) if options.intrinsics_file else Intrinsics()
         self._given = given.overridden_by(options.intrinsics)
         if self.info_topic is None and not self._given.complete and not self.is_cloud:

@@ -26,6 +26,7 @@ log = logging.getLogger(__name__)
 
 TUM_DEPTH_UNIT_M = 1.0 / 5000.0  # the TUM RGB-D benchmark's depth PNGs: 5000 counts per metre
 ASSUMED_RATE_HZ = 30.0
+IMAGE_DEPTH_ENCODINGS = ("plain", "sun")  # counts as stored, or SUN RGB-D's bit-rotated 16 bits
 _GRABBER_STAMP = re.compile(r"(\d{8}T\d{6}(?:\.\d+)?)")
 _FLOAT_STAMP = re.compile(r"^\d+\.\d+$")
 
@@ -158,7 +159,7 @@ class ImageSequence:
 
     def __init__(self, src: Path, options: ImportOptions) -> None:
         self.src = src
-        if options.depth_encoding not in ("plain", "sun"):
+        if options.depth_encoding not in IMAGE_DEPTH_ENCODINGS:
             raise ConfigError(f"--depth-encoding {options.depth_encoding!r} is unknown",
                               "use plain (counts) or sun (SUN RGB-D's bit-rotated PNGs)")
         self._sun_rotated = options.depth_encoding == "sun"
@@ -179,14 +180,7 @@ class ImageSequence:
         first = read_depth_image(entries[0][1])
         self._info: CameraInfo = self.intrinsics.camera_info(first.shape[1], first.shape[0], options.frame_id, str(src))
         tum = found == "list" and all(stamp is not None for stamp, _ in entries)  # TUM lists carry stamps
-        if self.intrinsics.depth_unit_m is not None:
-            self.unit_m = self.intrinsics.depth_unit_m
-        elif first.dtype == np.float32:
-            self.unit_m = 1.0
-        else:
-            self.unit_m = TUM_DEPTH_UNIT_M if tum else 0.001
-        if self.unit_m <= 0:
-            raise ConfigError(f"depth unit {self.unit_m} m is not positive", "pass --depth-unit in metres per count")
+        self.unit_m = self.intrinsics.unit_for(first, TUM_DEPTH_UNIT_M if tum else 0.001)
         self.details = {"images": str(len(entries)), "found_as": found, "intrinsics_from": where,
                         "depth_unit_m": f"{self.unit_m:g}"}
         self._entries = self._stamped(entries, options.rate_hz)

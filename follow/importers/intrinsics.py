@@ -1,12 +1,16 @@
-"""Intrinsics given on the command line or in a file (JSON, or the XML of PCL's image grabber)."""
+"""Intrinsics given on the command line or in a file (JSON, or the XML of PCL's image grabber): the one type
+`follow import`, `follow filter` and `follow view` take them as."""
 
 from __future__ import annotations
 
 import json
+import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from follow.errors import ConfigError
 from follow.frames import CameraInfo
@@ -14,7 +18,11 @@ from follow.frames import CameraInfo
 
 @dataclass(frozen=True)
 class Intrinsics:
-    """Partly known pinhole parameters (pixels) and depth unit (metres per count); None = not given."""
+    """Partly known pinhole parameters (pixels) and depth unit (metres per count); None = not given.
+
+    ``fy`` defaults to ``fx``; the depth unit defaults to 1.0 for float images (metres) and to the source's count
+    (0.001, millimetres, unless said otherwise) for integer ones (:meth:`unit_for`).
+    """
 
     fx: float | None = None
     fy: float | None = None
@@ -34,19 +42,42 @@ class Intrinsics:
         """True when fx, cx and cy are known (fy defaults to fx)."""
         return self.fx is not None and self.cx is not None and self.cy is not None
 
+    @property
+    def empty(self) -> bool:
+        """True when nothing at all is given."""
+        return all(getattr(self, f.name) is None for f in fields(self))
+
+    def filled_from(self, info: CameraInfo) -> Intrinsics:
+        """These values with each missing one of fx, fy, cx, cy taken from ``info`` (``fy``: ``fx`` when only that
+        is given), e.g. the Kinect v2 defaults for a 512×424 frame."""
+        fy = self.fy if self.fy is not None else (self.fx if self.fx is not None else info.fy)
+        return replace(self, fx=info.fx if self.fx is None else self.fx, fy=fy, cx=info.cx if self.cx is None else self.cx,
+                       cy=info.cy if self.cy is None else self.cy)
+
     def camera_info(self, width: int, height: int, frame_id: str, source: str) -> CameraInfo:
         """CameraInfo for an image of ``width`` × ``height`` pixels; a ConfigError when fx, cx or cy is missing."""
         if self.fx is None or self.cx is None or self.cy is None:
             missing = [n for n in ("fx", "cx", "cy") if getattr(self, n) is None]
-            raise ConfigError(f"{source} needs intrinsics ({', '.join(missing)} not given)",
+            raise ConfigError(f"{source} is {width}×{height} and needs intrinsics ({', '.join(missing)} not given)",
                               "pass --fx --fy --cx --cy (pixels) or --intrinsics FILE (.json or PCL grabber .xml)")
         if self.width is not None and self.height is not None and (self.width, self.height) != (width, height):
             raise ConfigError(f"the intrinsics are for {self.width}×{self.height} images but {source} is "
                               f"{width}×{height}", "give the intrinsics of this camera mode")
         fy = self.fy if self.fy is not None else self.fx
-        if self.fx <= 0 or fy <= 0:
+        if not (self.fx > 0 and fy > 0 and math.isfinite(self.fx) and math.isfinite(fy)):
             raise ConfigError(f"focal lengths must be positive (fx {self.fx}, fy {fy})", "check --fx / --fy")
-        return CameraInfo(width=width, height=height, fx=self.fx, fy=fy, cx=self.cx, cy=self.cy, frame_id=frame_id)
+        return CameraInfo(width=width, height=height, fx=float(self.fx), fy=float(fy), cx=float(self.cx),
+                          cy=float(self.cy), frame_id=frame_id)
+
+    def unit_for(self, depth: np.ndarray, counts_unit_m: float = 0.001) -> float:
+        """The depth unit (m per count) of an image of ``depth``'s type: the one given, else 1.0 for float images
+        (metres) and ``counts_unit_m`` for integer ones; a ConfigError when the given one is not a positive number."""
+        if self.depth_unit_m is not None:
+            if not (self.depth_unit_m > 0 and math.isfinite(self.depth_unit_m)):
+                raise ConfigError(f"--depth-unit must be a positive number of metres per count, got "
+                                  f"{self.depth_unit_m}", "e.g. --depth-unit 0.001 for millimetres")
+            return float(self.depth_unit_m)
+        return 1.0 if depth.dtype.kind == "f" else counts_unit_m
 
 
 def _num(value: Any, key: str, path: Path) -> float:

@@ -120,13 +120,18 @@ def cloud_to_depth(xyz: Float32Array, info: CameraInfo | None, frame_id: str) ->
         if xyz.ndim == 3 and xyz.shape[:2] == (info.height, info.width):
             return organized_depth_m(xyz), info
         return project_depth_m(xyz, info), info
+    return organized_depth_m(xyz), pinhole_camera_info(xyz, frame_id)
+
+
+def pinhole_camera_info(xyz: Float32Array, frame_id: str) -> CameraInfo:
+    """The intrinsics of an organized cloud made by a pinhole depth camera (:func:`fit_intrinsics`); a CloudError
+    when it is not organized or not such an image of its grid (fit residual above ``MAX_FIT_RESIDUAL_PX``)."""
     fit = fit_intrinsics(xyz)
-    if fit.residual_px > MAX_FIT_RESIDUAL_PX:
+    if fit.residual_px > MAX_FIT_RESIDUAL_PX or not (fit.fx > 0 and fit.fy > 0):
         raise CloudError(f"the organized cloud is not a pinhole image of its grid (fit residual {fit.residual_px:.2f} "
                          "px): give the camera's intrinsics to project it")
     h, w = xyz.shape[:2]
-    return organized_depth_m(xyz), CameraInfo(width=w, height=h, fx=fit.fx, fy=fit.fy, cx=fit.cx, cy=fit.cy,
-                                              frame_id=frame_id)
+    return CameraInfo(width=w, height=h, fx=fit.fx, fy=fit.fy, cx=fit.cx, cy=fit.cy, frame_id=frame_id)
 
 
 def as_millimetres_if_exact(depth_m: Float32Array) -> NDArray[np.uint16] | None:

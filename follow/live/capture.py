@@ -7,10 +7,30 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import NamedTuple, Protocol
 
 from follow.frames import DepthFrame
 from follow.profile import CameraConfig
+
+
+class Captured(NamedTuple):
+    """A frame in the :class:`LatestFrame` slot (a named tuple: ``frame, t_host_s = slot.take(…)`` works).
+
+    Attributes:
+        frame: the camera's frame (its ``stamp_s`` in the camera's clock).
+        t_host_s: when the capture thread received it, host monotonic s.
+    """
+
+    frame: DepthFrame
+    t_host_s: float
+
+
+class Admission(Protocol):
+    """A pacer that releases recorded frames at their own clock (:class:`follow.sessions.record.RealtimePacer`)."""
+
+    def admit(self, stamp_s: float) -> bool:
+        """Sleep until the frame stamped ``stamp_s`` (s) is due; False when it is too late and is to be dropped."""
+        ...
 
 
 class LatestFrame:
@@ -19,7 +39,7 @@ class LatestFrame:
 
     def __init__(self) -> None:
         self._cond = threading.Condition()
-        self._item: tuple[DepthFrame, float] | None = None
+        self._item: Captured | None = None
         self.overwritten = 0
         self.captured = 0
         self.ended = False
@@ -30,7 +50,7 @@ class LatestFrame:
         with self._cond:
             if self._item is not None:
                 self.overwritten += 1
-            self._item = (frame, t_host_s)
+            self._item = Captured(frame, t_host_s)
             self.captured += 1
             self._cond.notify()
 
@@ -40,7 +60,7 @@ class LatestFrame:
             self.ended, self.error = True, error
             self._cond.notify()
 
-    def take(self, timeout_s: float) -> tuple[DepthFrame, float] | None:
+    def take(self, timeout_s: float) -> Captured | None:
         """The newest frame and its capture time, or None after ``timeout_s`` (or when the stream ended)."""
         with self._cond:
             if self._item is None and not self.ended:
@@ -80,13 +100,13 @@ class SyntheticClock:
             k += 1
 
 
-def capture_frames(frames: Iterator[DepthFrame], slot: LatestFrame, stop: threading.Event, pacer: Any,
-             keep: Callable[[DepthFrame], None] | None = None) -> None:
+def capture_frames(frames: Iterator[DepthFrame], slot: LatestFrame, stop: threading.Event,
+                   pacer: Admission | SyntheticClock | None, keep: Callable[[DepthFrame], None] | None = None) -> None:
     """The capture thread: frames into the slot, paced at their stamps by ``pacer`` for a recording (a
     :class:`follow.sessions.record.RealtimePacer`; devices and the synthetic clock deliver at their own rate); each frame
     handed to the engine then goes to ``keep`` (the run file's depth topics) — a failure there ends the stream."""
     error: BaseException | None = None
-    admit = getattr(pacer, "admit", None)
+    admit = getattr(pacer, "admit", None)  # the synthetic clock paces its own frames
     try:
         for frame in frames:
             if stop.is_set():

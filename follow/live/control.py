@@ -22,6 +22,10 @@ Plug-in objects (built inside the loop by picklable factories, e.g. ``functools.
 * ``envelope_factory(state) -> envelope`` with ``filter(q_set, t_s, last_target_t_s, q_measured, qd_measured) ->
   decision`` having
   ``q_command_rad``, ``events`` (objects with ``kind`` / ``detail``, or strings) and ``halted``.
+
+What the loop tells the engine goes through one queue, as frozen dataclasses (:data:`LoopMessage`): a
+:class:`LoopReady` once the robot is open, a :class:`LoopEvent` whenever the envelope's events change, and a
+:class:`LoopDone` at the end (the engine turns it into the :class:`LoopResult`).
 """
 
 from __future__ import annotations
@@ -35,16 +39,17 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from multiprocessing.context import BaseContext
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Protocol
 
 import numpy as np
 
 from follow import errors
 from follow.errors import DeviceError, FollowError
 from follow.frames import FloatArray
+from follow.geometry import matrix_to_quat
 from follow.live.realtime import (
     LowLatency,
     lock_memory,
@@ -54,6 +59,9 @@ from follow.live.realtime import (
     set_realtime_priority,
 )
 from follow.robots.base import Robot, RobotState
+
+if TYPE_CHECKING:
+    from multiprocessing.queues import Queue
 
 log = logging.getLogger(__name__)
 
@@ -76,11 +84,42 @@ class Planner(Protocol):
     def update(self, q_actual_rad: FloatArray, t_s: float) -> FloatArray: ...
 
 
+class Decision(Protocol):
+    """What the loop reads of an envelope's decision (see follow.safety.SafetyDecision)."""
+
+    @property
+    def q_command_rad(self) -> FloatArray:
+        """The joint command to send this cycle (6,), rad."""
+        ...
+
+    @property
+    def events(self) -> Sequence[object]:
+        """The events that began this cycle: objects with ``kind`` and ``detail`` (str), or plain strings."""
+        ...
+
+    @property
+    def halted(self) -> bool:
+        """True while the envelope brings the arm to (or holds it at) rest."""
+        ...
+
+
 class Envelope(Protocol):
     """What the loop needs from a safety envelope (see follow.safety.SafetyEnvelope)."""
 
     def filter(self, q_setpoint_rad: FloatArray, t_s: float, last_target_t_s: float | None,
-               q_measured_rad: FloatArray | None = None, qd_measured_rad_s: FloatArray | None = None) -> Any: ...
+               q_measured_rad: FloatArray | None = None, qd_measured_rad_s: FloatArray | None = None) -> Decision: ...
+
+
+class StopFlag(Protocol):
+    """The stop request the loop polls every cycle (a ``multiprocessing`` or ``threading`` Event)."""
+
+    def is_set(self) -> bool: ...
+
+
+class Outbox(Protocol):
+    """Where the loop sends its messages (a ``multiprocessing`` or ``queue`` Queue)."""
+
+    def put(self, item: LoopMessage, /) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -108,13 +147,89 @@ class LoopSpec:
     move_accel_rad_s2: float = 0.5
 
 
-@dataclass
+@dataclass(frozen=True)
+class LoopReady:
+    """The loop's first message: the robot is open (and at the start joints, when asked) and cycling starts.
+
+    Attributes:
+        control_period_s: the robot's control period, s (1/500 e-Series, 1/125 CB3; the profile's on the simulator).
+        q_rad: the joints (6,) the loop starts from, rad.
+    """
+
+    control_period_s: float
+    q_rad: tuple[float, ...]
+
+
+@dataclass(frozen=True)
 class LoopEvent:
-    """Envelope or robot events that became active at ``t_s`` (host monotonic s)."""
+    """Envelope or robot events that became active at ``t_s``.
+
+    Attributes:
+        t_s: the cycle they began in, host monotonic s.
+        kinds: the event kinds (e.g. ``stale_target``, ``tcp_speed_clamped``), one per event.
+        details: what each one did (the envelope's text), in ``kinds``' order; empty strings where there is none.
+    """
 
     t_s: float
     kinds: list[str]
     details: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class ErrorPayload:
+    """A :class:`follow.errors.FollowError` in a form that crosses the process boundary as plain data.
+
+    Attributes:
+        class_name: the error's class in :mod:`follow.errors` (``DeviceError``, ``SafetyError``, …).
+        what: what went wrong (the error's first line).
+        fix: what to do about it.
+    """
+
+    class_name: str
+    what: str
+    fix: str
+
+    @classmethod
+    def of(cls, exc: BaseException) -> ErrorPayload:
+        """The payload of what ended the loop: a FollowError as itself, Ctrl-C and anything else as DeviceError."""
+        if isinstance(exc, FollowError):
+            return cls(type(exc).__name__, exc.what, exc.fix)
+        if isinstance(exc, KeyboardInterrupt):
+            return cls("DeviceError", "the control loop was interrupted", "")
+        return cls("DeviceError", f"the control loop failed: {type(exc).__name__}: {exc}", "this is a bug: report it")
+
+    def rebuild(self) -> FollowError:
+        """The error again, as its own class (DeviceError when the name is not a FollowError of follow.errors)."""
+        cls = getattr(errors, self.class_name, DeviceError)
+        if not (isinstance(cls, type) and issubclass(cls, FollowError)):
+            cls = DeviceError
+        return cls(self.what, self.fix)
+
+
+@dataclass(frozen=True)
+class LoopDone:
+    """The loop's last message: how it ended (the fields of :class:`LoopResult`, with the error as plain data)."""
+
+    reason: str
+    error: ErrorPayload | None
+    cycles: int
+    missed_cycles: int
+    stop_sent_t_s: float | None
+    fault_t_s: float | None
+    stopped_t_s: float | None
+    closed_t_s: float
+    cpu_s: float
+    wall_s: float
+
+    def result(self) -> LoopResult:
+        """The :class:`LoopResult`, its error rebuilt as its own class."""
+        return LoopResult(reason=self.reason, error=self.error.rebuild() if self.error is not None else None,
+                          cycles=self.cycles, missed_cycles=self.missed_cycles, stop_sent_t_s=self.stop_sent_t_s,
+                          fault_t_s=self.fault_t_s, stopped_t_s=self.stopped_t_s, closed_t_s=self.closed_t_s,
+                          cpu_s=self.cpu_s, wall_s=self.wall_s)
+
+
+LoopMessage = LoopReady | LoopEvent | LoopDone  # what the loop puts on its queue, in this order (events: any number)
 
 
 @dataclass
@@ -170,14 +285,30 @@ class LoopLog:
 
     @property
     def q_actual_rad(self) -> FloatArray:
+        """The measured joints of every row (n, 6), rad."""
         return np.asarray(self.rows[:, COL["q_actual_rad_0"]:COL["q_actual_rad_0"] + 6])
 
     @property
     def q_command_rad(self) -> FloatArray:
+        """The joint commands sent (n, 6), rad."""
         return np.asarray(self.rows[:, COL["q_command_rad_0"]:COL["q_command_rad_0"] + 6])
 
 
 # ---------------------------------------------------------------------- shared primitives
+class GoalSample(NamedTuple):
+    """A goal taken from the :class:`GoalSlot` (a named tuple: it is made in the loop's cycle).
+
+    Attributes:
+        seq: the slot's sequence number it was read at (give it to the next :meth:`GoalSlot.take`).
+        T_base_tool: the goal TCP pose (4, 4), base frame, m; None: the frame had no fresh target.
+        t_s: when that frame was captured, host monotonic s.
+    """
+
+    seq: float
+    T_base_tool: FloatArray | None
+    t_s: float
+
+
 class GoalSlot:
     """The latest goal, written by perception and read by the loop; shared across threads and processes.
 
@@ -200,8 +331,8 @@ class GoalSlot:
             a[1:19] = values
             a[0] = a[0] + 1.0  # even: consistent
 
-    def take(self, last_seq: float) -> tuple[float, FloatArray | None, float] | None:
-        """(sequence, pose or None, t_s) when a consistent goal newer than ``last_seq`` is there, else None.
+    def take(self, last_seq: float) -> GoalSample | None:
+        """The goal when a consistent one newer than ``last_seq`` is there, else None.
 
         Never blocks: a goal being written right now is picked up at the next cycle.
         """
@@ -213,7 +344,7 @@ class GoalSlot:
         if a[0] != seq:
             return None
         T = np.array(values[2:18]).reshape(4, 4) if values[0] else None
-        return seq, T, values[1]
+        return GoalSample(seq, T, values[1])
 
     def __getstate__(self) -> dict[str, Any]:
         return {"_arr": self._arr}
@@ -261,17 +392,7 @@ class LogRing:
 
 
 # ---------------------------------------------------------------------- the loop body
-def _quat_xyzw(R: FloatArray) -> tuple[float, float, float, float]:
-    """Unit quaternion (x, y, z, w) of a 3×3 rotation matrix (scalar arithmetic: it runs every cycle)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-    w = math.sqrt(max(0.0, 1.0 + r00 + r11 + r22)) / 2.0
-    x = math.copysign(math.sqrt(max(0.0, 1.0 + r00 - r11 - r22)) / 2.0, r21 - r12)
-    y = math.copysign(math.sqrt(max(0.0, 1.0 - r00 + r11 - r22)) / 2.0, r02 - r20)
-    z = math.copysign(math.sqrt(max(0.0, 1.0 - r00 - r11 + r22)) / 2.0, r10 - r01)
-    return x, y, z, w
-
-
-def _event_kinds(events: Any) -> tuple[list[str], list[str]]:
+def _event_kinds(events: Sequence[object] | None) -> tuple[list[str], list[str]]:
     kinds, details = [], []
     for e in events or ():
         kinds.append(str(getattr(e, "kind", e)))
@@ -279,27 +400,10 @@ def _event_kinds(events: Any) -> tuple[list[str], list[str]]:
     return kinds, details
 
 
-def _error_payload(exc: BaseException) -> tuple[str, str, str]:
-    if isinstance(exc, FollowError):
-        return type(exc).__name__, exc.what, exc.fix
-    if isinstance(exc, KeyboardInterrupt):
-        return "DeviceError", "the control loop was interrupted", ""
-    return "DeviceError", f"the control loop failed: {type(exc).__name__}: {exc}", "this is a bug: report it"
-
-
-def _rebuild_error(payload: tuple[str, str, str] | None) -> FollowError | None:
-    if payload is None:
-        return None
-    name, what, fix = payload
-    cls = getattr(errors, name, DeviceError)
-    if not (isinstance(cls, type) and issubclass(cls, FollowError)):
-        cls = DeviceError
-    return cls(what, fix)
-
-
-def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
+def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: StopFlag, out: Outbox,
              realtime_priority: int | None = None, own_process: bool = False) -> None:
-    """The loop body (thread or process): runs until ``stop`` is set or something fails; reports on ``out``.
+    """The loop body (thread or process): runs until ``stop`` is set or something fails; reports on ``out``
+    (:data:`LoopMessage`: a :class:`LoopReady`, the :class:`LoopEvent` s, a :class:`LoopDone`).
 
     After the first cycle the calling thread gets ``realtime_priority`` and the process a :class:`LowLatency`
     section (CPU latency request 0 µs, short GIL switch interval; with ``own_process`` also the robot client's own
@@ -310,7 +414,8 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
     robot: Robot | None = None
     raised = False
     low_latency = LowLatency()
-    reason, error, fault_t = "stopped", None, None
+    reason, fault_t = "stopped", None
+    error: ErrorPayload | None = None
     cycles, stop_sent = 0, None
     cpu_clock = time.process_time if own_process else time.thread_time
     cpu0, wall0 = cpu_clock(), time.monotonic()
@@ -339,7 +444,7 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
                 locked = lock_memory()
                 log.info("control loop process: memory %s (%.0f ms)", "locked" if locked else "not locked",
                          (time.monotonic() - t0) * 1e3)
-        out.put(("ready", {"control_period_s": period_s, "q_rad": [float(v) for v in state.q_rad]}))
+        out.put(LoopReady(control_period_s=float(period_s), q_rad=tuple(float(v) for v in state.q_rad)))
         cpu0, wall0 = cpu_clock(), time.monotonic()
         t_start = prev_t = time.monotonic()
         fault_t = None
@@ -360,14 +465,14 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
             sent = robot.command(decision.q_command_rad)
             kinds, details = _event_kinds(decision.events)
             if tuple(kinds) != active and kinds:
-                out.put(("event", LoopEvent(t, kinds, details)))
+                out.put(LoopEvent(t, kinds, details))
             active = tuple(kinds)
             T = state.T_base_tool
             row[0:4] = (t, state.t_s, t - prev_t, time.monotonic() - t)
             row[4:10] = state.q_rad
             row[10:16] = sent
             row[16:19] = T[:3, 3]
-            row[19:23] = _quat_xyzw(T[:3, :3])
+            row[19:23] = matrix_to_quat(T[:3, :3])
             row[23:27] = (state.safety_mode, state.runtime_state, float(bool(decision.halted)), goal_t)
             row[27] = getattr(envelope, "arm_delay_s", math.nan)
             row[28] = float(getattr(envelope, "identified_delay_s", None) is not None)
@@ -392,7 +497,7 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
                 raised = True
                 log.info("control loop thread: scheduling %s; %s; %s", scheduling, low_latency.describe(), helpers)
     except BaseException as exc:  # every failure ends in a stop; the parent re-raises the FollowError
-        reason, error, fault_t = "error", _error_payload(exc), time.monotonic()
+        reason, error, fault_t = "error", ErrorPayload.of(exc), time.monotonic()
         if not isinstance(exc, FollowError):
             log.exception("control loop failed")
     finally:
@@ -411,13 +516,12 @@ def run_loop(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
             missed = int(getattr(robot, "missed_cycles", 0))
             with contextlib.suppress(Exception):
                 robot.close()
-        out.put(("done", {"reason": reason, "error": error, "cycles": cycles, "missed_cycles": missed,
-                          "stop_sent_t_s": stop_sent, "fault_t_s": fault_t if error else None,
-                          "stopped_t_s": stopped_t, "closed_t_s": time.monotonic(), "cpu_s": cpu_s,
-                          "wall_s": wall_s}))
+        out.put(LoopDone(reason=reason, error=error, cycles=cycles, missed_cycles=missed, stop_sent_t_s=stop_sent,
+                         fault_t_s=fault_t if error else None, stopped_t_s=stopped_t, closed_t_s=time.monotonic(),
+                         cpu_s=cpu_s, wall_s=wall_s))
 
 
-def _process_main(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: Any, out: Any,
+def _process_main(spec: LoopSpec, goal: GoalSlot, ring: LogRing, stop: StopFlag, out: Queue[LoopMessage],
                   realtime_priority: int | None) -> None:
     import signal
 
@@ -442,7 +546,7 @@ class ControlLoop:
     Use::
 
         loop = ControlLoop(spec)
-        info = loop.start()                  # opens the robot inside the loop; raises its open error
+        ready = loop.start()                 # opens the robot inside the loop; raises its open error
         loop.set_goal(T_base_tool, t_s)      # from perception, any thread; t_s = time.monotonic() of the frame
         log = loop.drain()                   # rows for the recorder (call often: the ring is bounded)
         for e in loop.events(): ...          # envelope events as they change
@@ -463,9 +567,9 @@ class ControlLoop:
         self._runner: Any = None
         self._events: list[LoopEvent] = []
         self._result: LoopResult | None = None
-        self.info: dict[str, Any] = {}
+        self.info: LoopReady | None = None  # the loop's LoopReady, once it started
 
-    def start(self, timeout_s: float = 60.0) -> dict[str, Any]:
+    def start(self, timeout_s: float = 60.0) -> LoopReady:
         """Start the loop; wait until the robot is open (returns its control period and joints) or raise."""
         args = (self.spec, self.goal, self.ring, self._stop, self._out)
         if self.mode == "process":
@@ -476,7 +580,7 @@ class ControlLoop:
                                             name="follow-control", daemon=True)
         self._runner.start()
         deadline = time.monotonic() + timeout_s
-        while not self.info:
+        while self.info is None:
             self._pump(block_s=0.05)
             if self._result is not None:
                 self._join(5.0)
@@ -549,19 +653,16 @@ class ControlLoop:
                 self._runner.join(1.0)
 
     def _pump(self, block_s: float = 0.0) -> None:
+        """Take the loop's messages off the queue (waiting up to ``block_s`` for the first)."""
         while True:
             try:
-                kind, payload = self._out.get(timeout=block_s) if block_s else self._out.get_nowait()
+                message: LoopMessage = self._out.get(timeout=block_s) if block_s else self._out.get_nowait()
             except (queue.Empty, EOFError, OSError):
                 return
             block_s = 0.0
-            if kind == "ready":
-                self.info = payload
-            elif kind == "event":
-                self._events.append(payload)
-            elif kind == "done":
-                self._result = LoopResult(reason=payload["reason"], error=_rebuild_error(payload["error"]),
-                                          cycles=payload["cycles"], missed_cycles=payload["missed_cycles"],
-                                          stop_sent_t_s=payload["stop_sent_t_s"], fault_t_s=payload["fault_t_s"],
-                                          stopped_t_s=payload["stopped_t_s"], closed_t_s=payload["closed_t_s"],
-                                          cpu_s=payload["cpu_s"], wall_s=payload["wall_s"])
+            if isinstance(message, LoopReady):
+                self.info = message
+            elif isinstance(message, LoopEvent):
+                self._events.append(message)
+            elif isinstance(message, LoopDone):
+                self._result = message.result()

@@ -9,15 +9,19 @@ import dataclasses
 import logging
 import threading
 import time
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from follow.frames import FloatArray
 from follow.live.control import LoopSpec
-from follow.pacing import PeriodicPacer
+from follow.pacing import PacedCycles, PeriodicPacer
 from follow.profile import Profile, RobotConfig
 from follow.robots.base import SKIP_START_CYCLES, Robot, RobotState
+
+if TYPE_CHECKING:
+    from follow.planning import Planner
+    from follow.safety import SafetyEnvelope
 
 log = logging.getLogger(__name__)
 
@@ -26,11 +30,11 @@ MOVE_TO_START_SPEED_RAD_S = 0.3  # --move-to-start: a slow joint move (the penda
 MOVE_TO_START_ACCEL_RAD_S2 = 0.5
 
 
-class PacedSimRobot:
+class PacedSimRobot(PacedCycles):
     """The simulated UR (:class:`follow.robots.sim.SimRobot`) paced in wall time: ``wait_cycle`` sleeps to the next
     period boundary (absolute deadlines; an overrun after the first ``SKIP_START_CYCLES`` cycles counts the periods
     lost in ``missed_cycles``) before the plant advances one period, so the simulator runs in real time at
-    ``robot.control_period_s``."""
+    ``robot.control_period_s``. ``cycles`` / ``missed_cycles``: :class:`follow.pacing.PacedCycles`."""
 
     def __init__(self, config: RobotConfig) -> None:
         from follow.robots.sim import SimRobot
@@ -62,16 +66,6 @@ class PacedSimRobot:
         self._pacer.wait()
         self._state = self._mark(self.sim.wait_cycle())
         return self._state
-
-    @property
-    def cycles(self) -> int:
-        """Control periods waited so far."""
-        return self._pacer.waits
-
-    @property
-    def missed_cycles(self) -> int:
-        """Periods lost to overruns after the first ``SKIP_START_CYCLES``."""
-        return self._pacer.missed
 
     def move_to(self, q_rad: FloatArray, speed_rad_s: float = 0.3, accel_rad_s2: float = 0.5) -> RobotState:
         """Simulated blocking moveJ: the arm is at ``q_rad`` at rest (at once; speed and acceleration unused)."""
@@ -148,7 +142,7 @@ class FreshGoalPlanner:
     goal only when it changed, exactly as in ``follow replay``.
     """
 
-    def __init__(self, planner: Any) -> None:
+    def __init__(self, planner: Planner) -> None:
         self.planner = planner
         self._last: FloatArray | None = None
 
@@ -199,7 +193,7 @@ def live_planner(profile: Profile, state: RobotState) -> FreshGoalPlanner:
     return FreshGoalPlanner(planner)
 
 
-def live_envelope(profile: Profile, state: RobotState) -> Any:
+def live_envelope(profile: Profile, state: RobotState) -> SafetyEnvelope:
     """The loop's envelope factory: the profile's safety envelope at the robot's real rate, reset at ``state``
     (a :class:`follow.errors.SafetyError` when the arm starts outside the envelope)."""
     from follow.kinematics import model_by_name

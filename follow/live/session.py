@@ -39,37 +39,34 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from follow.cameras import recorded_type
 from follow.errors import ConfigError, DeviceError, FollowError
 from follow.frames import DepthFrame, FloatArray
+from follow.geometry import quat_to_matrix
 from follow.live.capture import LatestFrame, SyntheticClock, capture_frames
 from follow.live.control import COL, ControlLoop, LoopLog, LoopResult
 from follow.live.loop import loop_spec
 from follow.live.realtime import DEFAULT_SWITCH_INTERVAL_S
 from follow.profile import CameraConfig, Profile, RobotConfig
 from follow.robots.base import SKIP_START_CYCLES
-from follow.sessions.engine import EngineCore, SessionSummary, stage_statistics
+from follow.sessions.engine import EngineCore, FrameResult, SessionSummary, stage_statistics
+
+if TYPE_CHECKING:
+    from follow.formats.runlog import RunLog
+    from follow.sessions.record import RealtimePacer
 
 log = logging.getLogger(__name__)
 
 LATE_FACTOR = 1.5  # a period longer than this × nominal counts as late
 
 
-def quat_to_matrix(x: float, y: float, z: float, w: float) -> FloatArray:
-    """3×3 rotation of a unit quaternion (x, y, z, w)."""
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def row_pose(row: FloatArray) -> FloatArray:
-    """The TCP pose (4, 4) of one control-loop log row."""
+    """The TCP pose (4, 4) of one control-loop log row (position m; orientation from the row's x, y, z, w
+    quaternion)."""
     T = np.eye(4)
     T[:3, 3] = row[COL["tcp_x_m"]:COL["tcp_x_m"] + 3]
     T[:3, :3] = quat_to_matrix(*(float(v) for v in row[COL["tcp_qx"]:COL["tcp_qx"] + 4]))
@@ -150,7 +147,7 @@ class _Interrupt:
 
     def __init__(self) -> None:
         self.hit = False
-        self._previous: Any = None
+        self._previous: Callable[[int, FrameType | None], Any] | int | None = None
         self._installed = False
 
     def _handler(self, signum: int, frame: FrameType | None) -> None:
@@ -220,14 +217,15 @@ class _Session:
         self.safety_counts: Counter[str] = Counter()
         self.status = LiveStatus(robot=self.summary.robot, camera=camera_description(profile.camera))
         self.frame_times: deque[float] = deque(maxlen=64)
-        self.run: Any = None
+        self.run: RunLog | None = None
         self.offset_s: float | None = None  # camera clock − host monotonic
         self.prev_row: FloatArray | None = None
         self.rows_seen = 0
         self.first_row_t_s: float | None = None
         self.last_row_t_s = 0.0
         self.last_target_host_s = 0.0
-        self.pacer: Any = None
+        self.pacer: SyntheticClock | RealtimePacer | None = None
+        self.start_q_rad = np.zeros(6)  # the joints the control loop started from (its LoopReady), rad
         self.cpu_start: tuple[float, float] | None = None  # (process CPU s, host monotonic s) when the loop started
         self.arm_delay_s = math.nan  # the loop envelope's command → motion delay (s), from the newest row
         self.arm_delay_identified = False
@@ -295,24 +293,14 @@ class _Session:
                     self.run.safety(self._stamp(event.t_s), kind, detail, level=2 if "halt" in kind else 1)
             self.status.safety_last = ", ".join(event.kinds)
 
-    def log_frame(self, frame: DepthFrame, result: Any, stage_ms: dict[str, float]) -> None:
+    def log_frame(self, frame: DepthFrame, result: FrameResult, stage_ms: dict[str, float]) -> None:
+        """Count the frame's stage times (ms) and write its outputs into the run (as a replay does)."""
         for k, v in stage_ms.items():
             self.samples.setdefault(k, []).append(v)
-        det = result.detection
         if self.run is None:
             return
-        if det.point_m is not None:
-            self.run.target(frame.stamp_s, det.point_m)
-        if det.raw_nearest_m is not None:
-            self.run.raw_nearest(frame.stamp_s, det.raw_nearest_m)
-        if det.candidates_m is not None:
-            self.run.candidates(frame.stamp_s, det.candidates_m)
-        if det.tracking is not None:
-            self.run.tracking(frame.stamp_s, det.tracking)
-        if result.goal.published and result.goal.T_base_goal is not None:
-            self.run.goal(frame.stamp_s, result.goal.T_base_goal)
-        self.run.timing(frame.stamp_s, stage_ms, det.stage_points,
-                        arm_delay_s=self.arm_delay_s if math.isfinite(self.arm_delay_s) else None)
+        self.run.frame(frame.stamp_s, result.detection, result.goal, stage_ms,
+                       arm_delay_s=self.arm_delay_s if math.isfinite(self.arm_delay_s) else None)
 
     # ------------------------------------------------------------------ status
     def push_status(self, loop: ControlLoop, slot: LatestFrame, t0: float, period_s: float) -> None:
@@ -380,10 +368,11 @@ class _Session:
                         self.keep_frame(first)
                 spec = loop_spec(profile, self.move_to_start)
                 loop = ControlLoop(spec, mode="process" if self.loop_mode == "process" else "thread")
-                info = loop.start()
-                period_s = float(info["control_period_s"])
+                ready = loop.start()
+                period_s = float(ready.control_period_s)
                 self.nominal_period_s = period_s
-                q0 = np.asarray(info["q_rad"], dtype=np.float64)
+                q0 = np.asarray(ready.q_rad, dtype=np.float64)
+                self.start_q_rad = q0
                 self.summary.control_hz = 1.0 / period_s
                 live_profile = profile.replace(robot=dataclasses.replace(profile.robot, control_period_s=period_s))
                 core = EngineCore(live_profile, camera.info, q0, first.stamp_s)
@@ -432,7 +421,7 @@ class _Session:
                     if got is None and stream_end is not None:
                         time.sleep(0.01)
                     if got is not None:
-                        self._on_frame(core, loop, *got)
+                        self._on_frame(core, loop, got.frame, got.t_host_s)
                         if self.last_target_host_s:
                             target_clock_s = max(target_clock_s, self.last_target_host_s)
                     self.log_rows(loop.drain())
@@ -473,7 +462,7 @@ class _Session:
             self.offset_s, self.first_capture_s = frame.stamp_s - t_capture_s, t_capture_s
             if self.run is not None:  # the start state, at the first frame's stamp (as a replay writes it)
                 row = self.pre_row
-                q = np.asarray(loop.info["q_rad"], dtype=np.float64) if row is None else row[COL["q_actual_rad_0"]:][:6]
+                q = self.start_q_rad if row is None else row[COL["q_actual_rad_0"]:][:6]
                 T = core.T_start if row is None else row_pose(row)
                 self.run.cycle(frame.stamp_s, T, q, np.zeros(6), q)
                 self.prev_row = row
@@ -625,31 +614,6 @@ def run_live(profile: Profile, output: str | Path | None = None, *, force: bool 
         return session.run_session()
     finally:
         sys.setswitchinterval(previous)
-
-
-def parse_camera(text: str) -> list[str]:
-    """``--camera`` → profile overrides: ``synthetic``, ``kinect2``, ``realsense``, ``mcap:FILE``, ``bag:FILE``."""
-    kind, _, rest = text.partition(":")
-    if kind in ("mcap", "bag"):
-        if not rest:
-            raise ConfigError(f"--camera {kind}: needs a file", f"write --camera {kind}:recording.{kind}")
-        if not Path(rest).exists():
-            raise ConfigError(f"--camera {text}: {rest} does not exist", "give an existing recording")
-        return [f"camera.type={kind}", f"camera.path={rest}"]
-    if kind in ("synthetic", "kinect2", "realsense") and not rest:
-        return [f"camera.type={kind}"]
-    raise ConfigError(f"--camera {text!r} is not a camera", "use synthetic, kinect2, realsense, mcap:FILE or bag:FILE")
-
-
-def parse_robot(text: str) -> list[str]:
-    """``--robot`` → profile overrides: ``sim`` or ``rtde://HOST``."""
-    if text == "sim":
-        return ["robot.type=sim"]
-    if text.startswith("rtde://"):
-        from follow.robots.rtde import parse_host
-
-        return ["robot.type=rtde", f"robot.host={parse_host(text)}"]
-    raise ConfigError(f"--robot {text!r} is not a robot", "use sim or rtde://HOST (e.g. rtde://192.168.1.10)")
 
 
 def replay_live(profile: Profile, recording: str | Path, output: str | Path, *, force: bool = False,

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from follow.frames import FloatArray
+from follow.geometry import matrix_to_quat, quat_to_matrix, slerp
 from follow.kinematics import URModel
 
 
@@ -27,55 +28,18 @@ class CartesianPath:
     truncated_by: str = ""
 
 
-def _quat_from_matrix(R: FloatArray) -> FloatArray:
-    """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method)."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
-    v = np.array(q)
-    return v / np.linalg.norm(v)  # type: ignore[no-any-return]
-
-
-def _matrix_from_quat(q: FloatArray) -> FloatArray:
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
-def _slerp(q0: FloatArray, q1: FloatArray, s: float) -> FloatArray:
-    dot = float(np.dot(q0, q1))
-    if dot < 0.0:
-        q1, dot = -q1, -dot
-    if dot > 0.9995:
-        v = q0 + s * (q1 - q0)
-        return v / np.linalg.norm(v)  # type: ignore[no-any-return]
-    th = math.acos(dot)
-    return (math.sin((1 - s) * th) * q0 + math.sin(s * th) * q1) / math.sin(th)  # type: ignore[no-any-return]
-
-
 def interpolate_poses(T_start: FloatArray, T_goal: FloatArray, eef_step_m: float) -> list[FloatArray]:
     """Poses from ``T_start`` (excluded) to ``T_goal`` (included), at most ``eef_step_m`` apart in position."""
     dist = float(np.linalg.norm(T_goal[:3, 3] - T_start[:3, 3]))
     n = max(1, math.ceil(dist / eef_step_m - 1e-12))
-    qa, qb = _quat_from_matrix(T_start[:3, :3]), _quat_from_matrix(T_goal[:3, :3])
+    qa, qb = matrix_to_quat(T_start[:3, :3]), matrix_to_quat(T_goal[:3, :3])
     same_rot = bool(np.allclose(T_start[:3, :3], T_goal[:3, :3], atol=1e-12))
     out = []
     for k in range(1, n + 1):
         s = k / n
         T = np.eye(4)
         T[:3, 3] = (1 - s) * T_start[:3, 3] + s * T_goal[:3, 3]
-        T[:3, :3] = T_goal[:3, :3] if same_rot else _matrix_from_quat(_slerp(qa, qb, s))
+        T[:3, :3] = T_goal[:3, :3] if same_rot else quat_to_matrix(*slerp(qa, qb, s))
         out.append(T)
     return out
 

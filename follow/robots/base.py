@@ -41,22 +41,49 @@ class RobotState:
 
 @runtime_checkable
 class Robot(Protocol):
-    """A UR arm driven by joint setpoints at its control rate.
+    """A UR arm driven by joint setpoints at its control rate: what a robot backend implements.
 
-    ``command(q)`` sends one servoJ-style setpoint and returns what was actually sent; ``wait_cycle()`` advances to the
-    next control cycle (the simulator advances its clock; a real robot blocks until the period elapsed) and returns
-    the new state; ``stop()`` decelerates to rest; ``close()`` disconnects (safe to call twice).
+    A backend is a class with the six members below and a factory ``open_<name>(config: RobotConfig) -> Robot``
+    registered in :data:`follow.robots.BACKENDS`; the factory connects and checks the arm (raising a
+    :class:`follow.errors.DeviceError` or :class:`follow.errors.SafetyError` that names the fix), so :meth:`state`
+    is valid at once. Joints are in rad (rad/s), in UR order base → wrist 3; poses in the controller's base frame, m.
+
+    The caller's cycle is ``state()`` → plan → ``command(q)`` → ``wait_cycle()``, once per ``control_period_s``.
+    Faults (a protective or emergency stop, a stopped program, a lost link) are raised as a
+    :class:`follow.errors.SafetyError` / :class:`follow.errors.DeviceError` from ``command`` or ``wait_cycle`` at
+    the first cycle that sees them; the caller then calls ``stop()`` and ``close()``.
+
+    Optional members the live loop uses when a backend has them: ``move_to(q_rad, speed_rad_s, accel_rad_s2) ->
+    RobotState`` (a blocking joint move before servoing starts) and ``missed_cycles`` (periods lost to overruns,
+    e.g. :class:`follow.pacing.PacedCycles`).
     """
 
     @property
-    def control_period_s(self) -> float: ...
+    def control_period_s(self) -> float:
+        """The control period, s (1/500 on a UR e-Series, 1/125 on a CB3; ``robot.control_period_s`` when
+        simulated). Constant while the robot is open."""
+        ...
 
-    def state(self) -> RobotState: ...
+    def state(self) -> RobotState:
+        """The latest state (as of the last :meth:`wait_cycle`, or the open): no I/O, cheap to call often."""
+        ...
 
-    def command(self, q_rad: FloatArray) -> FloatArray: ...
+    def command(self, q_rad: FloatArray) -> FloatArray:
+        """Send one servoJ-style joint setpoint (6,), rad, for the arm to reach by the next period; return the
+        joints actually sent (6,), rad. Refuse (raise) a command that is not 6 finite numbers."""
+        ...
 
-    def wait_cycle(self) -> RobotState: ...
+    def wait_cycle(self) -> RobotState:
+        """Advance to the next control cycle and return its state: the simulator steps its clock by one period;
+        a real robot blocks until the next period boundary (absolute deadlines, no drift), then reads the
+        controller. Raises on a fault the new state shows."""
+        ...
 
-    def stop(self) -> None: ...
+    def stop(self) -> None:
+        """Decelerate to rest within the acceleration limits (stopJ); never raises — it runs in ``finally``
+        blocks — and is safe to call when already stopped."""
+        ...
 
-    def close(self) -> None: ...
+    def close(self) -> None:
+        """Release the connection (after :meth:`stop`); safe to call twice."""
+        ...

@@ -17,7 +17,6 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import logging
-import math
 import re
 import socket
 import threading
@@ -28,9 +27,20 @@ import numpy as np
 
 from follow.errors import ConfigError, DeviceError, SafetyError
 from follow.frames import FloatArray
-from follow.pacing import PeriodicPacer
+from follow.geometry import pose_to_matrix as pose_to_matrix  # also for follow.sessions.reference_robot
+from follow.pacing import PacedCycles, PeriodicPacer
 from follow.profile import RobotConfig
 from follow.robots.base import SKIP_START_CYCLES, RobotState
+from follow.robots.ur_modes import (
+    ESTOP_MODES,
+    ROBOT_MODE_NAMES,
+    ROBOT_MODE_RUNNING,
+    RUNTIME_PLAYING,
+    RUNTIME_STATE_NAMES,
+    SAFETY_MODE_NAMES,
+    SAFETY_OK,
+    SAFETY_PROTECTIVE_STOP,
+)
 
 log = logging.getLogger(__name__)
 
@@ -44,17 +54,8 @@ RECEIVE_VARIABLES = [
     "safety_status_bits", "runtime_state", "robot_status_bits", "speed_scaling",
 ]
 
-RUNTIME_PLAYING = 2
-RUNTIME_NAMES = {0: "stopping", 1: "stopped", 2: "playing", 3: "pausing", 4: "paused", 5: "resuming"}
-SAFETY_NAMES = {1: "normal", 2: "reduced", 3: "protective stop", 4: "recovery", 5: "safeguard stop",
-                6: "system emergency stop", 7: "robot emergency stop", 8: "violation", 9: "fault",
-                10: "validate joint id", 11: "undefined", 12: "automatic mode safeguard stop",
-                13: "three-position enabling stop"}
-SAFETY_OK = (1, 2)  # normal, reduced
-ESTOP_MODES = (6, 7)
 BIT_PROTECTIVE, BIT_ROBOT_ESTOP, BIT_SYSTEM_ESTOP, BIT_ESTOP = 1 << 2, 1 << 6, 1 << 5, 1 << 7
 BIT_POWER_ON, BIT_PROGRAM_RUNNING = 1, 2
-ROBOT_MODE_RUNNING = 7
 E_SERIES_HZ, CB3_HZ = 500.0, 125.0
 
 
@@ -75,23 +76,6 @@ def parse_host(host: str | None) -> str:
 def frequency_for_version(major: int) -> float:
     """The controller's servo rate: 500 Hz on e-Series (major version ≥ 5), 125 Hz on CB3."""
     return E_SERIES_HZ if major >= 5 else CB3_HZ
-
-
-def pose_to_matrix(pose: list[float] | tuple[float, ...]) -> FloatArray:
-    """UR pose ``[x, y, z, rx, ry, rz]`` (m, rotation vector in rad) → 4×4 homogeneous transform (Rodrigues, in
-    scalar arithmetic: this runs every control cycle, where a dozen small numpy calls cost 5× as much)."""
-    x, y, z, rx, ry, rz = (float(v) for v in pose[:6])
-    angle = math.sqrt(rx * rx + ry * ry + rz * rz)
-    if angle > 1e-12:
-        kx, ky, kz = rx / angle, ry / angle, rz / angle
-        s, c = math.sin(angle), math.cos(angle)
-        v = 1.0 - c
-        R = ((c + kx * kx * v, kx * ky * v - kz * s, kx * kz * v + ky * s),
-             (ky * kx * v + kz * s, c + ky * ky * v, ky * kz * v - kx * s),
-             (kz * kx * v - ky * s, kz * ky * v + kx * s, c + kz * kz * v))
-    else:
-        R = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    return np.array([(*R[0], x), (*R[1], y), (*R[2], z), (0.0, 0.0, 0.0, 1.0)])
 
 
 def _probe(host: str, port: int, timeout_s: float) -> None:
@@ -135,8 +119,12 @@ def _map_error(host: str, exc: BaseException, during: str) -> DeviceError | Safe
                        "check the controller and the network, then retry")
 
 
-class RtdeRobot:
-    """A UR arm behind ur_rtde; see the module docstring. Build it with :func:`open_rtde`."""
+class RtdeRobot(PacedCycles):
+    """A UR arm behind ur_rtde; see the module docstring. Build it with :func:`open_rtde`.
+
+    ``cycles`` and ``missed_cycles`` (:class:`follow.pacing.PacedCycles`): periods waited, and periods lost to
+    overruns after the first ``SKIP_START_CYCLES`` (the servoJ pacing grid's count).
+    """
 
     def __init__(self, config: RobotConfig, host: str, control: Any, receive: Any, frequency_hz: float,
                  version: tuple[int, ...]) -> None:
@@ -200,16 +188,6 @@ class RtdeRobot:
         self._check(state)
         self._state = state
         return state
-
-    @property
-    def cycles(self) -> int:
-        """Control periods waited so far."""
-        return self._pacer.waits
-
-    @property
-    def missed_cycles(self) -> int:
-        """Periods lost to overruns after the first ``SKIP_START_CYCLES`` (the pacing grid's count)."""
-        return self._pacer.missed
 
     def stop(self) -> None:
         """servoStop then stopJ (decelerate to rest); never raises (it runs in ``finally`` blocks)."""
@@ -359,16 +337,16 @@ class RtdeRobot:
         if s.safety_mode in ESTOP_MODES or bits & (BIT_ESTOP | BIT_ROBOT_ESTOP | BIT_SYSTEM_ESTOP):
             raise SafetyError(f"emergency stop on the robot at {host}",
                               "find out why it was pressed, release it, then power on and restart the run")
-        if s.safety_mode == 3 or bits & BIT_PROTECTIVE:
+        if s.safety_mode == SAFETY_PROTECTIVE_STOP or bits & BIT_PROTECTIVE:
             raise SafetyError(f"protective stop on the robot at {host}",
                               "find the cause (collision, limit), clear it on the pendant, then restart the run")
         if s.safety_mode not in SAFETY_OK:
-            name = SAFETY_NAMES.get(s.safety_mode, str(s.safety_mode))
+            name = SAFETY_MODE_NAMES.get(s.safety_mode, str(s.safety_mode))
             raise SafetyError(f"the robot at {host} is in safety mode {name!r}",
                               "clear the safety condition on the pendant, then restart the run")
         status = int(s.extra.get("robot_status_bits", 3))
         if s.runtime_state != RUNTIME_PLAYING or not status & BIT_PROGRAM_RUNNING:
-            state = RUNTIME_NAMES.get(s.runtime_state, str(s.runtime_state))
+            state = RUNTIME_STATE_NAMES.get(s.runtime_state, str(s.runtime_state))
             raise DeviceError(f"the control program on the robot at {host} is {state}",
                               "it was stopped on the pendant, or the watchdog stopped it because this host "
                               "stalled; restart the run")
@@ -473,14 +451,15 @@ def _check_before_control(host: str, receive: Any) -> None:
     if safety_mode in ESTOP_MODES or bits & (BIT_ESTOP | BIT_ROBOT_ESTOP | BIT_SYSTEM_ESTOP):
         raise SafetyError(f"the robot at {host} is in emergency stop",
                           "release the emergency stop, power on the arm, then retry")
-    if safety_mode == 3 or bits & BIT_PROTECTIVE:
+    if safety_mode == SAFETY_PROTECTIVE_STOP or bits & BIT_PROTECTIVE:
         raise SafetyError(f"the robot at {host} is in protective stop",
                           "find the cause, clear it on the pendant (or the dashboard: unlock protective stop), "
                           "then retry")
     if safety_mode not in SAFETY_OK:
-        raise SafetyError(f"the robot at {host} is in safety mode {SAFETY_NAMES.get(safety_mode, safety_mode)!r}",
+        raise SafetyError(f"the robot at {host} is in safety mode {SAFETY_MODE_NAMES.get(safety_mode, safety_mode)!r}",
                           "clear it on the pendant, then retry")
     robot_mode = int(receive.getRobotMode())
     if robot_mode != ROBOT_MODE_RUNNING or not int(receive.getRobotStatus()) & BIT_POWER_ON:
-        raise DeviceError(f"the arm at {host} is not powered on and running (robot mode {robot_mode})",
+        mode = ROBOT_MODE_NAMES.get(robot_mode, "unknown")
+        raise DeviceError(f"the arm at {host} is not powered on and running (robot mode {robot_mode}: {mode})",
                           "power on the arm and release the brakes on the pendant, then retry")

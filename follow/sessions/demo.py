@@ -37,12 +37,14 @@ class DemoResult:
 
 
 def run_demo(out_dir: str | Path, runs: dict[str, tuple[str, list[str]]] | None = None, scenario: str = "thesis-xyz",
-             progress: Callable[[str], Callable[[int, int], None]] | None = None) -> DemoResult:
+             progress: Callable[[str], Callable[[int, int], None]] | None = None,
+             recordings_dir: str | Path | None = None) -> DemoResult:
     """Record ``scenario`` synthetically, replay it through each run's profile (``runs``: name → (profile,
-    overrides), default :data:`DEMO_RUNS`), evaluate and plot (files in ``out_dir``)."""
+    overrides), default :data:`DEMO_RUNS`), evaluate and plot. The recording and its ``.ref.csv`` go to
+    ``recordings_dir`` (default: ``out_dir``), the runs and plots to ``out_dir``."""
     runs = DEMO_RUNS if runs is None else runs
     out = Path(out_dir)
-    rec_path = out / f"{scenario}.mcap"
+    rec_path = Path(recordings_dir if recordings_dir is not None else out) / f"{scenario}.mcap"
     first_profile = next(iter(runs.values()))[0]
     base = load_profile(first_profile, [f"camera.scenario={scenario}"])
     rec = record(base, rec_path, force=True, progress=progress("record") if progress else None)

@@ -276,19 +276,9 @@ def replay(profile: Profile, recording: str | Path, output: str | Path, *, force
             for k, v in stage_ms.items():
                 samples.setdefault(k, []).append(v)
             summary.frames += 1
-            det = result.detection
-            if det.point_m is not None:
+            if result.detection.point_m is not None:
                 summary.targets += 1
-                run.target(frame.stamp_s, det.point_m)
-            if det.raw_nearest_m is not None:
-                run.raw_nearest(frame.stamp_s, det.raw_nearest_m)
-            if det.candidates_m is not None:
-                run.candidates(frame.stamp_s, det.candidates_m)
-            if det.tracking is not None:
-                run.tracking(frame.stamp_s, det.tracking)
-            if result.goal.published and result.goal.T_base_goal is not None:
-                run.goal(frame.stamp_s, result.goal.T_base_goal)
-            run.timing(frame.stamp_s, stage_ms, det.stage_points, arm_delay_s=core.arm_delay_s)
+            run.frame(frame.stamp_s, result.detection, result.goal, stage_ms, arm_delay_s=core.arm_delay_s)
             if progress is not None:
                 progress(summary.frames, total)
         if core is None:

@@ -1,14 +1,15 @@
 """The library behind `follow filter` and `follow view`: load one frame or cloud, run a profile's chain on it,
 write the filtered cloud (PCD) or a picture of the frame with the raw nearest pixel and the chosen target.
 
-Inputs: a PCD file (organized or not), a depth image (16-bit PNG, TIFF, PGM or ``.npy``; intrinsics and depth unit
-given as :class:`ImageIntrinsics`), or frame N of a depth recording (any ROS 2 MCAP that ``replay`` reads).
+Inputs, told apart by :func:`follow.formats.detect.detect_kind` as `follow import` tells them: a PCD file (organized
+or not), a depth image (16-bit PNG, TIFF, PGM or ``.npy``) or frame N of an image sequence (intrinsics and depth unit
+given as :class:`~follow.importers.intrinsics.Intrinsics`), or frame N of a depth recording: any ROS 2 MCAP, ROS 1
+``.bag`` or ROS 2 bag that ``replay`` reads, read as ``replay`` reads it.
 An I/O module: it reads and writes files; every user error is a :class:`~follow.errors.FollowError`.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,25 +18,29 @@ from typing import Any
 import numpy as np
 
 from follow.errors import ConfigError, RecordingError
+from follow.formats.detect import BAG_KINDS, IMAGE_SUFFIXES, detect_kind
 from follow.formats.mcap_reader import iter_messages, open_recording
 from follow.formats.pcd import read_pcd, write_pcd
 from follow.formats.preflight import check_writable
 from follow.formats.rosmsg import stamp_of
 from follow.formats.topics import TRUE_TIP_TOPIC
 from follow.frames import CameraInfo, DepthFrame, Float32Array, FloatArray, depth_to_points, project
+from follow.importers import normalised_frame, open_source
+from follow.importers.base import ImportOptions, MissingIntrinsicsError
 from follow.importers.images import read_depth_image
+from follow.importers.intrinsics import Intrinsics
+from follow.importers.pointcloud import CloudError, pinhole_camera_info
 from follow.perception import Detection, make_pipeline
 from follow.perception.cloud import crop_depth, finite_mask
 from follow.perception.outliers import warm_up as warm_up_outliers
 from follow.perception.pipeline import run_cloud_chain, surface_density
 from follow.profile import PerceptionConfig, Profile
 
-IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".pgm", ".npy")
-PCD_SUFFIXES = (".pcd",)
-RECORDING_SUFFIXES = (".mcap",)
 PCD_FORMATS = ("binary", "ascii", "binary_compressed")
-# an organized cloud is treated as a pinhole image when x/z and y/z are linear in u and v to this RMS (rad)
-PINHOLE_FIT_TOL = 1e-4
+RECORDING_KINDS = ("mcap", *BAG_KINDS)
+IMAGE_FRAME_ID = "camera_depth_optical"
+# a single depth image of the Kinect v2's size takes its intrinsics from there for every value not given
+KINECT2_SD = CameraInfo.kinect2_sd()
 # `follow filter` with stage flags and no --profile starts from no stage at all on the exact backend, as PCL's
 # command-line tools (pcl_voxel_grid, pcl_outlier_removal, pcl_passthrough) run only the filter they are asked for
 PCL_STYLE_BASE = ("perception.backend=exact", "perception.crop.enabled=false", "perception.voxel.enabled=false",
@@ -43,127 +48,18 @@ PCL_STYLE_BASE = ("perception.backend=exact", "perception.crop.enabled=false", "
 PCL_STYLE_ORIGIN = "PCL-style flags without --profile"
 
 
-@dataclass(frozen=True)
-class ImageIntrinsics:
-    """Intrinsics (pixels) and depth unit (metres per count) given for a depth image; None = not given.
+def filter_overrides(stages: list[str], *, profile_given: bool, stage_given: bool) -> tuple[list[str], bool]:
+    """`follow filter`'s stage overrides (``--set`` form, parsed from its plain options by the CLI) with the rule
+    for PCL-style flags; and whether that rule applied.
 
-    For a 512×424 image every missing value defaults to the Kinect v2 depth camera's; otherwise ``fx``, ``cx`` and
-    ``cy`` are required (``fy`` defaults to ``fx``). The depth unit defaults to 0.001 (mm) for integer images and
-    1.0 for float images (metres).
+    PCL-style = a stage flag (``stage_given``: voxel, sor, ror or crop) without ``--profile`` (``profile_given``
+    False): then only the stages named run, on the whole cloud unless the crop is named, on the exact
+    (PCL-identical) backend unless the backend is named — what PCL's tools do with the same file
+    (:data:`PCL_STYLE_BASE`); the target still comes from the default profile's nearest-point settings. Otherwise
+    ``stages`` override the profile's own stages and the rest of the profile (its depth crop included) stays.
     """
-
-    fx: float | None = None
-    fy: float | None = None
-    cx: float | None = None
-    cy: float | None = None
-    depth_unit_m: float | None = None
-
-    def given(self) -> bool:
-        """True when any focal length or principal point was given."""
-        return any(v is not None for v in (self.fx, self.fy, self.cx, self.cy))
-
-    def camera_info(self, width: int, height: int, source: str) -> CameraInfo:
-        """CameraInfo for a ``width`` × ``height`` image; a ConfigError naming the missing values."""
-        base = CameraInfo.kinect2_sd()
-        if (width, height) == (base.width, base.height):
-            fx = self.fx if self.fx is not None else base.fx
-            fy = self.fy if self.fy is not None else (self.fx if self.fx is not None else base.fy)
-            cx = self.cx if self.cx is not None else base.cx
-            cy = self.cy if self.cy is not None else base.cy
-        else:
-            missing = [f"--{n}" for n in ("fx", "cx", "cy") if getattr(self, n) is None]
-            if missing:
-                raise ConfigError(f"{source} is {width}×{height} and needs intrinsics ({' '.join(missing)} not given)",
-                                  "pass --fx --fy --cx --cy in pixels (only 512×424 Kinect v2 frames have defaults)")
-            assert self.fx is not None and self.cx is not None and self.cy is not None
-            fx, cx, cy = self.fx, self.cx, self.cy
-            fy = self.fy if self.fy is not None else fx
-        if not (fx > 0 and fy > 0 and math.isfinite(fx) and math.isfinite(fy)):
-            raise ConfigError(f"focal lengths must be positive (fx {fx}, fy {fy})", "check --fx / --fy")
-        return CameraInfo(width, height, float(fx), float(fy), float(cx), float(cy), frame_id="camera_depth_optical")
-
-    def unit_for(self, depth: np.ndarray) -> float:
-        """The depth unit (m per count) for an image of ``depth``'s type."""
-        if self.depth_unit_m is not None:
-            if not (self.depth_unit_m > 0 and math.isfinite(self.depth_unit_m)):
-                raise ConfigError(f"--depth-unit must be a positive number of metres per count, got "
-                                  f"{self.depth_unit_m}", "e.g. --depth-unit 0.001 for millimetres")
-            return float(self.depth_unit_m)
-        return 1.0 if depth.dtype.kind == "f" else 0.001
-
-
-def _numbers(option: str, text: str, count: int, example: str) -> list[float]:
-    parts = [t for t in text.replace(" ", "").split(",") if t]
-    try:
-        values = [float(t) for t in parts]
-    except ValueError:
-        values = []
-    if len(values) != count or not all(math.isfinite(v) for v in values):
-        raise ConfigError(f"{option} {text!r}: expected {count} number{'s' if count > 1 else ''} separated by commas",
-                          f"e.g. {option} {example}, or {option} off")
-    return values
-
-
-def stage_overrides(*, voxel: str | None = None, sor: str | None = None, ror: str | None = None,
-                    crop: str | None = None, backend: str | None = None, nearest: str | None = None) -> list[str]:
-    """Profile overrides (``--set`` form) for the plain options of `follow filter` / `follow view`.
-
-    ``voxel`` "LEAF_M", ``sor`` "K,STD_MUL", ``ror`` "RADIUS_M,MIN_NEIGHBOURS", ``crop`` "MIN_M,MAX_M"; "off" disables
-    a stage. ``backend`` exact|fast, ``nearest`` raw|robust. Values are checked again by the profile loader.
-    """
-    out: list[str] = []
-    if voxel is not None:
-        if voxel.strip().lower() == "off":
-            out.append("perception.voxel.enabled=false")
-        else:
-            (leaf,) = _numbers("--voxel", voxel, 1, "0.01")
-            out += ["perception.voxel.enabled=true", f"perception.voxel.leaf_m={leaf!r}"]
-    if sor is not None:
-        if sor.strip().lower() == "off":
-            out.append("perception.sor.enabled=false")
-        else:
-            k, mul = _numbers("--sor", sor, 2, "25,1.0")
-            if k != int(k):
-                raise ConfigError(f"--sor {sor!r}: k must be a whole number of neighbours", "e.g. --sor 25,1.0")
-            out += ["perception.sor.enabled=true", f"perception.sor.k={int(k)}", f"perception.sor.std_mul={mul!r}"]
-    if ror is not None:
-        if ror.strip().lower() == "off":
-            out.append("perception.ror.enabled=false")
-        else:
-            r, m = _numbers("--ror", ror, 2, "0.02,14")
-            if m != int(m):
-                raise ConfigError(f"--ror {ror!r}: the neighbour count must be a whole number", "e.g. --ror 0.02,14")
-            out += ["perception.ror.enabled=true", f"perception.ror.radius_m={r!r}",
-                    f"perception.ror.min_neighbors={int(m)}"]
-    if crop is not None:
-        if crop.strip().lower() == "off":
-            out.append("perception.crop.enabled=false")
-        else:
-            lo, hi = _numbers("--crop", crop, 2, "0.5,1.85")
-            out += ["perception.crop.enabled=true", f"perception.crop.min_depth_m={lo!r}",
-                    f"perception.crop.max_depth_m={hi!r}"]
-    if backend is not None:
-        out.append(f"perception.backend={backend}")
-    if nearest is not None:
-        out.append(f"perception.nearest.method={nearest}")
-    return out
-
-
-def filter_overrides(*, profile_given: bool, voxel: str | None = None, sor: str | None = None, ror: str | None = None,
-                     crop: str | None = None, backend: str | None = None,
-                     nearest: str | None = None) -> tuple[list[str], bool]:
-    """`follow filter`'s plain options as profile overrides, and whether they are PCL-style.
-
-    PCL-style = a stage flag (``voxel``, ``sor``, ``ror``, ``crop``) without ``--profile`` (``profile_given``
-    False): then only the stages named run, on the whole cloud unless ``crop`` is given, on the exact (PCL-identical)
-    backend unless ``backend`` is given — what PCL's tools do with the same file (:data:`PCL_STYLE_BASE`); the
-    target still comes from the default profile's nearest-point settings. Otherwise the flags override the
-    profile's own stages and the rest of the profile (its depth crop included) stays. Formats as
-    :func:`stage_overrides`.
-    """
-    extra = stage_overrides(voxel=voxel, sor=sor, ror=ror, crop=crop, backend=backend, nearest=nearest)
-    pcl_style = not profile_given and any(v is not None for v in (voxel, sor, ror, crop))
-    return ([*PCL_STYLE_BASE, *extra] if pcl_style else extra), pcl_style
+    pcl_style = not profile_given and stage_given
+    return ([*PCL_STYLE_BASE, *stages] if pcl_style else list(stages)), pcl_style
 
 
 def stage_settings(cfg: PerceptionConfig, pcl_style: bool = False) -> dict[str, str]:
@@ -187,10 +83,10 @@ class LoadedInput:
 
     Attributes:
         path: the file.
-        kind: ``pcd``, ``depth-image`` or ``recording``.
+        kind: ``pcd``, ``depth-image``, ``image-sequence`` or ``recording`` (an MCAP or a bag).
         frame: a depth frame (depth images, recordings, organized pinhole PCDs), else None.
         cloud_m: the PCD's own points (``(H, W, 3)`` or ``(N, 3)`` float32, m, NaN kept), else None.
-        frame_index: the recording frame read (None for other inputs).
+        frame_index: the frame read of a recording or an image sequence (None for other inputs).
     """
 
     path: Path
@@ -205,35 +101,14 @@ class LoadedInput:
         return self.frame.info if self.frame is not None else None
 
 
-def fit_pinhole(cloud_m: Float32Array) -> CameraInfo | None:
-    """Intrinsics of an organized ``(H, W, 3)`` cloud made by a pinhole depth camera, or None when it is not one.
-
-    Fits ``x/z = (u − cx)/fx`` and ``y/z = (v − cy)/fy`` by least squares over the finite points.
-    """
-    if cloud_m.ndim != 3 or cloud_m.shape[0] < 2 or cloud_m.shape[1] < 2:
-        return None
-    h, w = cloud_m.shape[:2]
-    ok = np.isfinite(cloud_m).all(axis=-1) & (cloud_m[..., 2] > 0)
-    if np.count_nonzero(ok) < 10:
-        return None
-    v, u = np.nonzero(ok)
-    p = cloud_m[ok].astype(np.float64)
-    focal: list[float] = []
-    centre: list[float] = []
-    for coord, slope_of in ((u, p[:, 0] / p[:, 2]), (v, p[:, 1] / p[:, 2])):
-        a = np.stack([coord.astype(np.float64), np.ones(len(coord))], axis=1)
-        (k, b), *_ = np.linalg.lstsq(a, slope_of, rcond=None)
-        rms = float(np.sqrt(np.mean((a @ np.array([k, b]) - slope_of) ** 2)))
-        if not (k > 0 and rms < PINHOLE_FIT_TOL):
-            return None
-        focal.append(1.0 / k)
-        centre.append(-b / k)
-    return CameraInfo(w, h, focal[0], focal[1], centre[0], centre[1], frame_id="camera_depth_optical")
-
-
 def _frame_of_cloud(cloud_m: Float32Array, info: CameraInfo) -> DepthFrame:
     z = np.where(np.isfinite(cloud_m).all(axis=-1), cloud_m[..., 2], np.nan).astype(np.float32)
     return DepthFrame(0.0, z, 1.0, info)
+
+
+def _no_frame(path: Path, seen: int, where: str, frame_index: int) -> RecordingError:
+    return RecordingError(f"{path} has {seen} depth frames{where}; there is no frame {frame_index}",
+                          f"choose --frame between 0 and {max(seen - 1, 0)}")
 
 
 def _recording_frame(path: Path, frame_index: int, depth_topic: str | None) -> DepthFrame:
@@ -245,8 +120,28 @@ def _recording_frame(path: Path, frame_index: int, depth_topic: str | None) -> D
                 frame.true_tip_m = _true_tip_at(path, frame.stamp_s)
             return frame
         seen += 1
-    raise RecordingError(f"{path} has {seen} depth frames on {reader.depth_topic}; there is no frame {frame_index}",
-                         f"choose --frame between 0 and {max(seen - 1, 0)}")
+    raise _no_frame(path, seen, f" on {reader.depth_topic}", frame_index)
+
+
+def _bag_frame(path: Path, kind: str, frame_index: int, depth_topic: str | None) -> DepthFrame:
+    """Frame ``frame_index`` of a ROS 1 / ROS 2 bag, as `follow replay` plays it (the importer's frames)."""
+    if kind == "rosbag2" and path.is_file() and (path.parent / "metadata.yaml").is_file():
+        path = path.parent
+    try:
+        source = open_source(path, ImportOptions(depth_topic=depth_topic), kind)
+    except MissingIntrinsicsError as exc:  # view has no intrinsics for bags: import takes them
+        raise MissingIntrinsicsError(exc.what, f"convert it with `follow import {path} -o REC.mcap` and the intrinsics "
+                                               "(--fx --fy --cx --cy or --intrinsics FILE), then view REC.mcap") from None
+    return _sequence_frame(path, source.frames(), frame_index, f" on {source.details.get('depth_topic', '')}")
+
+
+def _sequence_frame(path: Path, frames: Any, frame_index: int, where: str) -> DepthFrame:
+    seen = 0
+    for frame in frames:
+        if seen == frame_index:
+            return normalised_frame(frame)
+        seen += 1
+    raise _no_frame(path, seen, where, frame_index)
 
 
 def _true_tip_at(path: Path, stamp_s: float) -> FloatArray | None:
@@ -257,45 +152,58 @@ def _true_tip_at(path: Path, stamp_s: float) -> FloatArray | None:
     return None
 
 
+def image_camera_info(given: Intrinsics, width: int, height: int, source: str) -> CameraInfo:
+    """The intrinsics of one ``width`` × ``height`` depth image: ``given``, each missing value taken from the Kinect
+    v2 depth camera for a 512×424 image; a ConfigError naming what is missing for other sizes."""
+    if (width, height) == (KINECT2_SD.width, KINECT2_SD.height):
+        given = given.filled_from(KINECT2_SD)
+    return given.camera_info(width, height, IMAGE_FRAME_ID, source)
+
+
 def load_input(path: str | Path, *, frame_index: int | None = None, depth_topic: str | None = None,
-               intrinsics: ImageIntrinsics | None = None) -> LoadedInput:
-    """Read a PCD, a depth image or frame ``frame_index`` (default 0) of a depth recording.
+               intrinsics: Intrinsics | None = None) -> LoadedInput:
+    """Read a PCD, a depth image, or frame ``frame_index`` (default 0) of an image sequence or a depth recording
+    (MCAP, ROS 1 or ROS 2 bag); the kind of input is detected from its bytes or folder layout.
 
     Raises:
         RecordingError: the file is missing, unreadable or of an unknown kind, or the frame does not exist.
         ConfigError: a depth image lacks intrinsics, or an option does not apply to this input.
     """
     p = Path(path)
-    given = intrinsics or ImageIntrinsics()
-    if not p.exists():
-        raise RecordingError(f"{p} does not exist", "check the path")
-    if p.is_dir():
-        raise RecordingError(f"{p} is a directory", "give one PCD, depth image or MCAP recording")
-    suffix = p.suffix.lower()
-    if frame_index is not None and suffix not in RECORDING_SUFFIXES:
-        raise ConfigError(f"--frame applies to recordings (.mcap), not to {p.name}", "drop --frame")
-    if suffix in RECORDING_SUFFIXES:
-        if given.given() or given.depth_unit_m is not None:
-            raise ConfigError("--fx/--fy/--cx/--cy/--depth-unit apply to depth images, not to recordings",
-                              "a recording carries its CameraInfo and encoding; drop those options")
-        idx = 0 if frame_index is None else frame_index
-        if idx < 0:
-            raise ConfigError(f"--frame must be ≥ 0, got {idx}", "frames count from 0")
-        return LoadedInput(p, "recording", _recording_frame(p, idx, depth_topic), None, idx)
-    if suffix in PCD_SUFFIXES:
+    given = intrinsics or Intrinsics()
+    kind = detect_kind(p)
+    single_image = kind == "images" and p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
+    if frame_index is not None and (kind == "pcd" or single_image):
+        raise ConfigError(f"--frame applies to recordings, bags and image sequences, not to {p.name}", "drop --frame")
+    idx = 0 if frame_index is None else frame_index
+    if idx < 0:
+        raise ConfigError(f"--frame must be ≥ 0, got {idx}", "frames count from 0")
+    if kind in RECORDING_KINDS:
+        if not given.empty:
+            raise ConfigError("--fx/--fy/--cx/--cy/--depth-unit/--intrinsics apply to depth images and clouds, not to "
+                              "recordings", "a recording carries its CameraInfo and encoding; drop those options")
+        frame = _recording_frame(p, idx, depth_topic) if kind == "mcap" else _bag_frame(p, kind, idx, depth_topic)
+        return LoadedInput(p, "recording", frame, None, idx)
+    if kind == "pcd":
         cloud = read_pcd(p).xyz()
         info: CameraInfo | None = None
         if cloud.ndim == 3:
             h, w = cloud.shape[:2]
-            info = given.camera_info(w, h, str(p)) if given.given() else fit_pinhole(cloud)
+            if any(v is not None for v in (given.fx, given.fy, given.cx, given.cy)):
+                info = image_camera_info(given, w, h, str(p))
+            else:
+                try:
+                    info = pinhole_camera_info(cloud, IMAGE_FRAME_ID)
+                except CloudError:
+                    info = None  # not a pinhole image: the cloud's own points only
         return LoadedInput(p, "pcd", _frame_of_cloud(cloud, info) if info is not None else None, cloud)
-    if suffix in IMAGE_SUFFIXES:
+    if single_image:
         depth = read_depth_image(p)
         h, w = depth.shape
-        info = given.camera_info(w, h, str(p))
+        info = image_camera_info(given, w, h, str(p))
         return LoadedInput(p, "depth-image", DepthFrame(0.0, depth, given.unit_for(depth), info))
-    raise RecordingError(f"{p}: unknown input type {p.suffix or '(no suffix)'}",
-                         "give a .pcd cloud, a depth image (.png .tif .tiff .pgm .npy) or an .mcap recording")
+    source = open_source(p, ImportOptions(intrinsics=given, frame_id=IMAGE_FRAME_ID), kind)
+    return LoadedInput(p, "image-sequence", _sequence_frame(p, source.frames(), idx, ""), None, idx)
 
 
 @dataclass
@@ -419,17 +327,17 @@ def run_chain(cfg: PerceptionConfig, loaded: LoadedInput) -> tuple[Detection, Fl
 
 
 def filter_input(profile: Profile, source: str | Path, output: str | Path | None, *, frame_index: int | None = None,
-                 depth_topic: str | None = None, intrinsics: ImageIntrinsics | None = None,
+                 depth_topic: str | None = None, intrinsics: Intrinsics | None = None,
                  data_format: str = "binary", force: bool = False, pcl_style: bool = False) -> FilterSummary:
     """Run ``profile``'s perception chain on one input and write the filtered cloud as PCD (like PCL's tools).
 
     Args:
         profile: the resolved profile (its ``perception`` section is used).
-        source: a ``.pcd``, a depth image or an ``.mcap`` recording.
+        source: a ``.pcd``, a depth image or image sequence, or a recording (MCAP, ROS 1 or ROS 2 bag).
         output: the PCD to write; None writes nothing.
-        frame_index: the recording frame (default 0).
+        frame_index: the frame of a recording or image sequence (default 0).
         depth_topic: the recording's depth topic when it has several.
-        intrinsics: intrinsics and depth unit of a depth image.
+        intrinsics: intrinsics and depth unit of a depth image, image sequence or organized cloud.
         data_format: ``binary``, ``ascii`` or ``binary_compressed``.
         force: overwrite an existing output.
         pcl_style: ``profile`` was resolved from PCL-style flags (:func:`filter_overrides`); said in ``settings``.
@@ -490,7 +398,7 @@ def _px(p: FloatArray | None, info: CameraInfo) -> tuple[float, float] | None:
 
 
 def view_input(profile: Profile, source: str | Path, output: str | Path, *, frame_index: int | None = None,
-               depth_topic: str | None = None, intrinsics: ImageIntrinsics | None = None,
+               depth_topic: str | None = None, intrinsics: Intrinsics | None = None,
                force: bool = False) -> ViewSummary:
     """Draw one depth frame with the raw nearest pixel and the profile's chosen target marked (a PNG for people).
 

@@ -108,6 +108,8 @@ class RecordSummary:
     camera: str = ""
     stopped_by: str = "end of stream"
     extra: dict[str, str] = field(default_factory=dict)
+    reference_robot: str | None = None  # rtde://HOST whose TCP poses were logged as the reference
+    reference_poses: int | None = None  # how many (None: no reference robot)
 
     def to_dict(self) -> dict[str, object]:
         """Plain data for ``--json``."""
@@ -115,7 +117,29 @@ class RecordSummary:
                 "wall_s": self.wall_s, "bytes": self.bytes_written, "bytes_per_frame":
                     (self.bytes_written / self.frames if self.frames else 0), "dropped_frames": self.dropped_frames,
                 "reference": str(self.reference) if self.reference else None, "camera": self.camera,
-                "stopped_by": self.stopped_by}
+                "stopped_by": self.stopped_by} | (
+            {"reference_poses": self.reference_poses} if self.reference_poses is not None else {})
+
+
+def record_session(profile: Profile, output: str | Path, *, reference_robot: str | None = None, force: bool = False,
+                   progress: Progress | None = None) -> RecordSummary:
+    """`follow record`: :func:`record`, with the TCP pose of ``reference_robot`` (``rtde://HOST``) logged into the
+    recording as the reference when given (:mod:`follow.sessions.reference_robot`).
+
+    That robot moves in real time, so the camera is then paced in real time too (``camera.realtime``), whatever the
+    profile says: the poses and the frames must share one clock.
+    """
+    if reference_robot is None:
+        return record(profile, output, force=force, progress=progress)
+    import dataclasses
+
+    from follow.sessions.reference_robot import open_reference_robot
+
+    profile = profile.replace(camera=dataclasses.replace(profile.camera, realtime=True))
+    with open_reference_robot(reference_robot, profile.robot) as ref:
+        summary = record(profile, output, force=force, progress=progress, hook=ref)
+    summary.reference_robot, summary.reference_poses = reference_robot, ref.written
+    return summary
 
 
 def record(profile: Profile, output: str | Path, *, force: bool = False, progress: Progress | None = None,

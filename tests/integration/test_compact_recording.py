@@ -106,8 +106,8 @@ def test_rosbags_anyreader_reads_the_rvl_recording(pair: tuple[Path, Path]) -> N
 
 def test_bad_depth_format_is_a_clear_one_line_error(tmp_path: Path) -> None:
     proc = run_follow("record", "--duration", "0.2", "--depth-format", "zip", "-o", str(tmp_path / "x.mcap"))
-    assert proc.returncode == 1 and "Traceback" not in proc.stderr
-    assert "depth_format" in proc.stderr and "rvl" in proc.stderr
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr  # a usage error: click lists the choices
+    assert "--depth-format" in proc.stderr and "rvl" in proc.stderr
     with pytest.raises(ConfigError, match="unknown"), McapRecorder(tmp_path / "y.mcap") as rec:
         rec.write_depth(_frames(1)[0], DEPTH, INFO, "zip")
 

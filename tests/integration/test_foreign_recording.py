@@ -90,4 +90,4 @@ def test_mcap_without_depth_names_its_topics(tmp_path: Path) -> None:
         rec.write_pose("/odom_pose", 0.0, np.eye(4))
     proc = run_follow("replay", str(path), "-o", str(tmp_path / "r.mcap"))
     assert proc.returncode == 1
-    assert "no depth image topic" in proc.stderr and "/odom_pose" in proc.stderr
+    assert "has no depth" in proc.stderr and "/odom_pose" in proc.stderr

@@ -10,13 +10,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cli.grammar import parse_camera, parse_robot
 from follow.errors import ConfigError
 from follow.formats.mcap_reader import index_mcap
 from follow.frames import CameraInfo, DepthFrame
+from follow.geometry import matrix_to_quat as _quat_xyzw
+from follow.geometry import quat_to_matrix
 from follow.live.capture import LatestFrame
-from follow.live.control import COL, WIDTH, _quat_xyzw
+from follow.live.control import COL, WIDTH
 from follow.live.loop import FreshGoalPlanner, PacedSimRobot, robot_at_rate
-from follow.live.session import parse_camera, parse_robot, quat_to_matrix, row_pose, run_live
+from follow.live.session import row_pose, run_live
 from follow.profile import RobotConfig, load_profile
 
 

@@ -112,10 +112,9 @@ def test_organized_pcd_gets_fitted_intrinsics_and_a_view(tmp_path: Path) -> None
     pcd = shared_data("pcl", "frame_20121214T142255.814212.pcd")
     s = run_cli_json("view", str(pcd), "-o", str(tmp_path / "v.png"), "--crop", "0.4,3.0")
     assert s["target_px"] is not None and s["raw_nearest_px"] is not None
-    from follow.sessions.inspect import fit_pinhole
+    from follow.importers.pointcloud import pinhole_camera_info
 
-    info = fit_pinhole(read_pcd(pcd).xyz())
-    assert info is not None
+    info = pinhole_camera_info(read_pcd(pcd).xyz(), "camera_depth_optical")
     assert (info.fx, info.fy, info.cx, info.cy) == pytest.approx((525.0, 525.0, 320.0, 240.0), abs=1e-3)
 
 
@@ -163,7 +162,8 @@ def test_user_errors_are_follow_errors(still: Path, tmp_path: Path) -> None:
                                    "24").one_line()
     (tmp_path / "exists.pcd").write_text("x")
     assert "--force" in invoke_error("filter", str(still), "-o", str(tmp_path / "exists.pcd")).one_line()
-    assert "--format" in invoke_error("filter", str(still), "-o", out, "--format", "xml").one_line()
+    bad_format = run_cli("filter", str(still), "-o", out, "--format", "xml", expect=2)  # click refuses the choice
+    assert "--format" in bad_format.output and "binary_compressed" in bad_format.output
 
 
 def test_unorganized_view_and_bad_profile_key_exit_1_with_one_line(tmp_path: Path) -> None:

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from cli.grammar import parse_camera
 from follow.cameras import recorded_type
 from follow.cameras.bag import BagCamera
 from follow.formats.runlog import GOAL_TOPIC, JOINTS_TOPIC, TARGET_TOPIC, TCP_TOPIC
-from follow.live.session import parse_camera
 from tests.conftest import run_cli_json, run_follow
 from tests.integration.test_import_bags import ALL, FRAMES, N_FRAMES, T0_S, write_ros1_bag, write_ros2_bag
 

@@ -16,6 +16,7 @@ LAYERS: dict[str, int] = {
     # the pure core: numpy and the field libraries only
     "follow.perception": 1, "follow.kinematics": 1, "follow.mapping": 1, "follow.safety": 1, "follow.evaluate": 1,
     "follow.smoothing": 1, "follow.servoj": 1, "follow.latency": 1, "follow.lead_guard": 1, "follow.geometry": 1,
+    "follow.profile_docs": 1,
     "follow.planning": 2,
     "follow.formats": 3, "follow.pacing": 3,
     "follow.cameras": 4, "follow.robots": 4, "follow.importers": 4,

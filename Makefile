@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml | sysdeps
 	touch $(STAMP)
 
 demo: setup
-	$(BIN)/follow demo --out out/demo
+	$(BIN)/follow demo --out out/demo --recordings recordings
 
 test: setup
 	$(BIN)/python -m pytest -q

@@ -223,7 +223,10 @@ def evaluate_cmd(
 @app.command("demo", cls=Command)
 def demo_cmd(
     out: Annotated[Path, typer.Option("--output", "-o", "--out", metavar="DIR",
-                                      help="Directory for the recording, runs and plots.")] = Path("out/demo"),
+                                      help="Directory for the runs and plots.")] = Path("out/demo"),
+    recordings: Annotated[Path | None, typer.Option(
+        "--recordings", metavar="DIR",
+        help="Directory for the recording and its .ref.csv (default: the output directory).")] = None,
     scenario: Annotated[Scenario, typer.Option("--scenario", metavar=choices(Scenario),
                                                help="Synthetic scenario.")] = Scenario.thesis_xyz,
     as_json: JsonOpt = False,
@@ -233,7 +236,7 @@ def demo_cmd(
     from follow.sessions.demo import run_demo
 
     with staged_progress(not as_json) as stage:
-        result = run_demo(out, scenario=scenario.value, progress=stage)
+        result = run_demo(out, scenario=scenario.value, progress=stage, recordings_dir=recordings)
     if as_json:
         print_json({name: ev.to_dict() | {"peak_tcp_speed_m_s": result.peak_tcp_speed_m_s.get(name),
                                           "arm_delay_ms": result.runs[name].arm_delay_ms}

@@ -11,7 +11,7 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from cli import import_cmds, live_cmds, perception_cmds, sweep_cmds
+from cli import import_cmds, live_cmds, perception_cmds, scene_cmds, sweep_cmds
 from cli.grammar import CAMERA_METAVAR, ROBOT_METAVAR, camera_arg, parse_camera, parse_robot, robot_arg
 from cli.options import (
     FLAG,
@@ -298,7 +298,7 @@ def profiles_check(path: Annotated[Path, typer.Argument(metavar="FILE", help="A 
 
 
 # commands that live in their own modules, registered explicitly
-for _module in (perception_cmds, live_cmds, import_cmds):
+for _module in (perception_cmds, live_cmds, import_cmds, scene_cmds):
     _module.register(app)
 sweep_cmds.register(app)
 

@@ -11,6 +11,7 @@ from rich.table import Table
 
 from cli.grammar import stage_overrides
 from cli.options import (
+    FLAG,
     Backend,
     Command,
     DepthTopicOpt,
@@ -160,7 +161,11 @@ def filter_cmd(
 
 def view_cmd(
     source: InputArg,
-    output: Annotated[Path, typer.Option("--output", "-o", metavar="IMAGE", help="The image to write (PNG).")],
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", metavar="IMAGE|RRD", help="The image to write (PNG); with --3d the .rrd to save.")] = None,
+    three_d: Annotated[bool, typer.Option(
+        "--3d", metavar=FLAG, help="Show a run in Rerun: the arm, point cloud, target, goal and TCP trail over time "
+        "(needs pip install 'follow[rerun]'); with -o FILE.rrd save it instead.")] = False,
     profile: ProfileOpt = "robust",
     overrides: SetOpt = None,
     voxel: VoxelOpt = None,
@@ -180,7 +185,19 @@ def view_cmd(
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
-    """Draw one depth frame with the raw nearest pixel and the profile's chosen target marked."""
+    """Draw one depth frame with the raw nearest pixel and the profile's chosen target marked; with --3d show a run
+    as a 3-D scene in Rerun."""
+    if three_d:
+        from follow.sessions.view3d import view_3d
+
+        saved = view_3d(source, rrd_path=output, spawn=output is None)
+        if as_json:
+            print_json({"rrd": str(saved) if saved else None})
+        elif saved is not None:
+            console.print(f"wrote {saved} (open it with: rerun {saved})", highlight=False)
+        return
+    if output is None:
+        raise typer.BadParameter("give the image to write with -o/--output (or --3d to view a run in Rerun)")
     from follow.sessions.inspect import view_input
 
     extra = stage_overrides(voxel=voxel, sor=sor, ror=ror, crop=crop, backend=enum_value(backend),

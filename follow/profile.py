@@ -365,6 +365,14 @@ class RunConfig:
     target_loss_stop_s: float | None = _f(2.0, gt=0.0, hi=3600.0, unit="s",
                                           doc="live: no target for this long ends the session with a controlled "
                                               "stop (null: never)")
+    # the 3-D scene every run carries (follow/formats/scene.py; docs/scene.md)
+    scene: bool = _f(True, doc="write the 3-D scene into the run: /robot_description (URDF), /tf_static, /tf, the "
+                               "camera frame, target and goal spheres, a decimated point cloud")
+    scene_tf_rate_hz: float = _f(50.0, 0.0, 1000.0, unit="Hz",
+                                 doc="at most this many /tf a second (the joint states' stamps; 0: every joint state)")
+    scene_cloud_rate_hz: float = _f(2.0, 0.0, 30.0, unit="Hz",
+                                    doc="point clouds of the frame (/follow/cloud) a second (0: none)")
+    scene_cloud_stride: int = _f(8, 1, 64, unit="px", doc="the cloud keeps every n-th pixel of each row and column")
 
 
 @dataclass(frozen=True)

@@ -121,15 +121,15 @@ class McapRecorder:
 
     def write_point(self, topic: str, stamp_s: float, p_m: FloatArray, frame_id: str) -> None:
         """Write a geometry_msgs/PointStamped (metres)."""
-        self.write(topic, rosmsg.POINT_STAMPED, rosmsg.point_msg(stamp_s, p_m, frame_id), stamp_s)
+        self.write_cdr(topic, rosmsg.POINT_STAMPED, rosmsg.point_cdr(stamp_s, p_m, frame_id), stamp_s)
 
     def write_pose(self, topic: str, stamp_s: float, T: FloatArray, frame_id: str = "base") -> None:
         """Write a geometry_msgs/PoseStamped from a 4×4 transform (metres)."""
-        self.write(topic, rosmsg.POSE_STAMPED, rosmsg.pose_msg(stamp_s, T, frame_id), stamp_s)
+        self.write_cdr(topic, rosmsg.POSE_STAMPED, rosmsg.pose_cdr(stamp_s, T, frame_id), stamp_s)
 
     def write_joints(self, topic: str, stamp_s: float, q_rad: FloatArray, qd_rad_s: FloatArray | None = None) -> None:
         """Write a sensor_msgs/JointState (rad, rad/s)."""
-        self.write(topic, rosmsg.JOINT_STATE, rosmsg.joint_state_msg(stamp_s, q_rad, qd_rad_s), stamp_s)
+        self.write_cdr(topic, rosmsg.JOINT_STATE, rosmsg.joint_state_cdr(stamp_s, q_rad, qd_rad_s), stamp_s)
 
     def write_diagnostic(self, topic: str, stamp_s: float, name: str, message: str, values: dict[str, str],
                          level: int = 0) -> None:

@@ -192,6 +192,59 @@ def camera_info_msg(info: CameraInfo, stamp_s: float) -> Any:
                           roi=roi)
 
 
+def point_cdr(stamp_s: float, p_m: FloatArray, frame_id: str) -> bytes:
+    """geometry_msgs/PointStamped as CDR bytes, byte-identical to :func:`point_msg` serialised (metres)."""
+    buf = _cdr_header(stamp_s, frame_id)
+    _cdr_pad(buf, 8)
+    buf += struct.pack("<3d", float(p_m[0]), float(p_m[1]), float(p_m[2]))
+    return bytes(buf)
+
+
+def pose_cdr(stamp_s: float, T: FloatArray, frame_id: str) -> bytes:
+    """geometry_msgs/PoseStamped as CDR bytes, byte-identical to :func:`pose_msg` serialised (metres; the
+    orientation as :func:`follow.geometry.matrix_to_quat` gives it): ≈ 15× cheaper than building the message."""
+    R = np.asarray(T)[:3, :3]
+    qx, qy, qz, qw = matrix_to_quat(R)
+    buf = _cdr_header(stamp_s, frame_id)
+    _cdr_pad(buf, 8)
+    buf += struct.pack("<7d", float(T[0, 3]), float(T[1, 3]), float(T[2, 3]), float(qx), float(qy), float(qz),
+                       float(qw))
+    return bytes(buf)
+
+
+@functools.cache
+def _joint_names_cdr(names: tuple[str, ...]) -> bytes:
+    """The ``name`` sequence of a JointState, as it follows a header whose end is 4-aligned."""
+    buf = bytearray(struct.pack("<I", len(names)))
+    for name in names:
+        raw = name.encode()
+        buf += struct.pack("<I", len(raw) + 1) + raw + b"\x00"
+        buf += b"\x00" * (-len(buf) % 4)
+    return bytes(buf)
+
+
+def _cdr_doubles(buf: bytearray, values: FloatArray) -> None:
+    v = np.ascontiguousarray(values, dtype="<f8").reshape(-1)
+    _cdr_pad(buf, 4)
+    buf += struct.pack("<I", v.size)
+    if v.size:
+        _cdr_pad(buf, 8)
+        buf += v.tobytes()
+
+
+def joint_state_cdr(stamp_s: float, q_rad: FloatArray, qd_rad_s: FloatArray | None = None,
+                    names: tuple[str, ...] = UR_JOINT_NAMES) -> bytes:
+    """sensor_msgs/JointState as CDR bytes, byte-identical to :func:`joint_state_msg` serialised (rad, rad/s; no
+    effort): a run writes two every control period."""
+    buf = _cdr_header(stamp_s, "base")
+    _cdr_pad(buf, 4)
+    buf += _joint_names_cdr(tuple(names))
+    _cdr_doubles(buf, np.asarray(q_rad, dtype=np.float64))
+    _cdr_doubles(buf, np.asarray(qd_rad_s, dtype=np.float64) if qd_rad_s is not None else np.zeros(0))
+    _cdr_doubles(buf, np.zeros(0))
+    return bytes(buf)
+
+
 def point_msg(stamp_s: float, p_m: FloatArray, frame_id: str) -> Any:
     """geometry_msgs/PointStamped (metres)."""
     t = typestore().types

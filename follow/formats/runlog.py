@@ -10,12 +10,14 @@ import numpy as np
 from follow.formats import rosmsg
 from follow.formats.mcap_recorder import McapRecorder, session_metadata
 from follow.formats.mcap_writer import chunk_compression_for
-from follow.frames import DepthFrame, FloatArray
+from follow.frames import DepthFrame, FloatArray, depth_to_points
 from follow.perception.tracking import TrackDecision
 
 if TYPE_CHECKING:
+    from follow.formats.scene import SceneWriter
     from follow.mapping import GoalUpdate
     from follow.perception import Detection
+    from follow.profile import Profile
 
 TARGET_TOPIC = "/follow/target"
 RAW_NEAREST_TOPIC = "/follow/raw_nearest"
@@ -34,19 +36,30 @@ BASE_FRAME = "base"
 class RunLog:
     """Writes a run: targets (camera frame), goals and TCP poses (base frame), joints, timings, safety events."""
 
-    def __init__(self, path: str | Path, profile_yaml: str, *, force: bool, camera_frame: str,
+    def __init__(self, path: str | Path, profile: Profile, *, force: bool, camera_frame: str,
                  source: str = "", depth_format: str | None = None) -> None:
-        """``depth_format``: the run also carries the camera's depth frames in this format ("raw" | "rvl", see
-        :meth:`depth`), its chunks compressed as a recording of that format; None: run topics only."""
+        """``profile``: the run's resolved profile (stored as metadata; ``run.scene*`` say whether and how the 3-D
+        scene is written). ``depth_format``: the run also carries the camera's depth frames in this format ("raw" |
+        "rvl", see :meth:`depth`), its chunks compressed as a recording of that format; None: run topics only."""
         extra = {"source": source}
         compression, level = chunk_compression_for(depth_format or "raw")
         if depth_format is not None:
             extra["depth_format"] = depth_format
-        self.recorder = McapRecorder(path, force=force, metadata=session_metadata("run", profile_yaml, extra),
+        self.recorder = McapRecorder(path, force=force, metadata=session_metadata("run", profile.to_yaml(), extra),
                                      compression=compression, compression_level=level)
         self.camera_frame = camera_frame
         self.depth_format = depth_format
         self.depth_frames = 0
+        self.scene: SceneWriter | None = None
+        self._cloud_rate_hz = profile.run.scene_cloud_rate_hz
+        if profile.run.scene:
+            from follow.formats.scene import SceneWriter
+
+            self.scene = SceneWriter(self.recorder, profile, camera_frame=camera_frame,
+                                     joint_rate_hz=profile.run.scene_tf_rate_hz,
+                                     cloud_rate_hz=profile.run.scene_cloud_rate_hz,
+                                     cloud_stride=profile.run.scene_cloud_stride)
+            self.scene.warm_up()
 
     def depth(self, frame: DepthFrame, depth_topic: str, info_topic: str) -> None:
         """A camera frame as a recording stores it (so the run replays like one); needs ``depth_format``."""
@@ -61,32 +74,44 @@ class RunLog:
         return self.recorder.path
 
     def target(self, stamp_s: float, p_cam_m: FloatArray) -> None:
-        """The chosen target (camera frame, m)."""
+        """The chosen target (camera frame, m), and its sphere in the scene."""
         self.recorder.write_point(TARGET_TOPIC, stamp_s, p_cam_m, self.camera_frame)
+        if self.scene is not None:
+            self.scene.target(stamp_s, p_cam_m)
 
     def raw_nearest(self, stamp_s: float, p_cam_m: FloatArray) -> None:
         """The plain nearest point of the frame (camera frame, m), for diagnostics."""
         self.recorder.write_point(RAW_NEAREST_TOPIC, stamp_s, p_cam_m, self.camera_frame)
 
     def goal(self, stamp_s: float, T_base_goal: FloatArray) -> None:
-        """A published TCP goal (base frame)."""
+        """A published TCP goal (base frame), and its sphere in the scene."""
         self.recorder.write_pose(GOAL_TOPIC, stamp_s, T_base_goal, BASE_FRAME)
+        if self.scene is not None:
+            self.scene.goal(stamp_s, T_base_goal)
 
     def cycle(self, stamp_s: float, T_base_tool: FloatArray, q_rad: FloatArray, qd_rad_s: FloatArray,
               q_command_rad: FloatArray) -> None:
-        """One control cycle: the actual TCP and joints and the command that was sent."""
+        """One control cycle: the actual TCP and joints and the command that was sent (and the arm's /tf, at the
+        scene's rate, stamped like the joint state)."""
         self.recorder.write_pose(TCP_TOPIC, stamp_s, T_base_tool, BASE_FRAME)
         self.recorder.write_joints(JOINTS_TOPIC, stamp_s, q_rad, qd_rad_s)
         self.recorder.write_joints(COMMAND_TOPIC, stamp_s, q_command_rad)
+        if self.scene is not None:
+            self.scene.joint_state(stamp_s, q_rad)
 
     def frame(self, stamp_s: float, detection: Detection, goal: GoalUpdate, stage_ms: dict[str, float],
-              arm_delay_s: float | None = None) -> None:
+              arm_delay_s: float | None = None, depth: DepthFrame | None = None) -> None:
         """Everything one processed frame produced, stamped ``stamp_s`` (the frame's stamp, s) — the one way a replay
         and a live session log a frame: the target, the raw nearest point, the candidates and the tracker's decision
         (those perception gave), the TCP goal when the mapping published one, and the frame's :meth:`timing`
-        (``stage_ms`` in ms, the detection's point counts, ``arm_delay_s`` in s or None)."""
+        (``stage_ms`` in ms, the detection's point counts, ``arm_delay_s`` in s or None); with ``depth`` (the frame)
+        the scene's point cloud when one is due."""
         if detection.point_m is not None:
             self.target(stamp_s, detection.point_m)
+        elif self.scene is not None:
+            self.scene.target(stamp_s, None)
+        if depth is not None and self.scene is not None and self._cloud_rate_hz > 0 and self.scene.cloud_due(stamp_s):
+            self.scene.cloud(stamp_s, depth_to_points(depth.depth_m(), depth.info))
         if detection.raw_nearest_m is not None:
             self.raw_nearest(stamp_s, detection.raw_nearest_m)
         if detection.candidates_m is not None:

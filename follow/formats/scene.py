@@ -456,6 +456,7 @@ class SceneWriter:
         self._last_joint_ns: int | None = None
         self._last_cloud_ns: int | None = None
         self._target_shown = False
+        self._urdf_xml: str | None = None
 
     # ---- output
     def _emit(self, topic: str, typename: str, msg: Any, log_ns: int) -> None:
@@ -475,6 +476,21 @@ class SceneWriter:
         if self.placement is not None:
             out += [transform_stamped(self._start_ns, parent, child, T) for parent, child, T in self.placement.transforms]
         return out
+
+    def warm_up(self) -> None:
+        """Build every scene message type's schema and serializer and the URDF once, writing nothing: the first
+        message of a type costs ≈ 0.1 s (rosbags builds its serializer), which a live session must not pay in its
+        perception thread mid-run."""
+        for typename in (STRING, TF_MESSAGE, POINT_CLOUD2, MARKER):
+            rosmsg.msgdef(typename)
+        self._urdf_xml = urdf.urdf_xml(self.model)
+        rosmsg.serialize(string_msg(""), STRING)
+        rosmsg.serialize(tf_message([transform_stamped(0, "base_link", "base", np.eye(4))]), TF_MESSAGE)
+        self._tf.pack(0, np.zeros(6))
+        cloud_cdr(0, self.camera_frame, self.decimate(np.zeros((2, 2, 3), dtype=np.float32)))
+        sphere_marker_cdr(0, self.camera_frame, "target", np.zeros(3), self.marker_diameter_m, _TARGET_RGBA)
+        rosmsg.serialize(sphere_marker(0, self.camera_frame, "target", None, self.marker_diameter_m, _TARGET_RGBA),
+                         MARKER)
 
     @property
     def started(self) -> bool:
@@ -500,7 +516,9 @@ class SceneWriter:
         if self.placement is None and self._T_start is not None and first_target_cam_m is not None:
             self.placement = virtual_placement(self.profile.mapping, self.camera_frame, self._T_start,
                                                np.asarray(first_target_cam_m, dtype=np.float64))
-        self._emit(ROBOT_DESCRIPTION_TOPIC, STRING, string_msg(urdf.urdf_xml(self.model)), ns)
+        if self._urdf_xml is None:
+            self._urdf_xml = urdf.urdf_xml(self.model)
+        self._emit(ROBOT_DESCRIPTION_TOPIC, STRING, string_msg(self._urdf_xml), ns)
         self._emit(TF_STATIC_TOPIC, TF_MESSAGE, tf_message(self._static_transforms()), ns)
 
     def joint_state(self, stamp: Stamp, q_rad: FloatArray) -> bool:

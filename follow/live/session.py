@@ -300,7 +300,7 @@ class _Session:
         if self.run is None:
             return
         self.run.frame(frame.stamp_s, result.detection, result.goal, stage_ms,
-                       arm_delay_s=self.arm_delay_s if math.isfinite(self.arm_delay_s) else None)
+                       arm_delay_s=self.arm_delay_s if math.isfinite(self.arm_delay_s) else None, depth=frame)
 
     # ------------------------------------------------------------------ status
     def push_status(self, loop: ControlLoop, slot: LatestFrame, t0: float, period_s: float) -> None:
@@ -360,7 +360,7 @@ class _Session:
                     from follow.formats.runlog import RunLog
 
                     warm_serialization()
-                    self.run = RunLog(self.output, profile.to_yaml(), force=self.force,
+                    self.run = RunLog(self.output, profile, force=self.force,
                                       camera_frame=camera.info.frame_id,
                                       source=f"live {camera_description(profile.camera)} → {self.summary.robot}",
                                       depth_format=profile.camera.depth_format if self.record_depth else None)

@@ -236,7 +236,7 @@ def replay(profile: Profile, recording: str | Path, output: str | Path, *, force
                                       else McapCamera(str(recording), depth_topic))
     total = camera.frame_count
     robot = SimRobot(profile.robot)
-    run = RunLog(output, profile.to_yaml(), force=force, camera_frame=camera.info.frame_id, source=str(recording))
+    run = RunLog(output, profile, force=force, camera_frame=camera.info.frame_id, source=str(recording))
     summary = SessionSummary(output=Path(output))
     samples: dict[str, list[float]] = {}
     safety_log = SafetyLog(run)
@@ -278,7 +278,7 @@ def replay(profile: Profile, recording: str | Path, output: str | Path, *, force
             summary.frames += 1
             if result.detection.point_m is not None:
                 summary.targets += 1
-            run.frame(frame.stamp_s, result.detection, result.goal, stage_ms, arm_delay_s=core.arm_delay_s)
+            run.frame(frame.stamp_s, result.detection, result.goal, stage_ms, arm_delay_s=core.arm_delay_s, depth=frame)
             if progress is not None:
                 progress(summary.frames, total)
         if core is None:

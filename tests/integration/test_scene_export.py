@@ -65,10 +65,13 @@ def _tool_in_base(static: list[Any], tfm: Any) -> np.ndarray:
 def test_export_copies_every_message_and_the_metadata(exported: tuple[Path, ExportSummary]) -> None:
     run, summary = exported
     before, after = _raw_by_topic(run), _raw_by_topic(summary.output)
+    # a run already carries its scene (run.scene): the export writes those topics anew, everything else is copied
+    assert set(summary.replaced_topics) == set(before) & set(summary.scene_messages)
     for topic, messages in before.items():
-        assert after[topic] == messages, topic
-    assert set(after) - set(before) == set(summary.scene_messages)
-    assert summary.copied_messages == sum(len(v) for v in before.values())
+        if topic not in summary.replaced_topics:
+            assert after[topic] == messages, topic
+    assert set(after) == set(before) | set(summary.scene_messages)
+    assert summary.copied_messages == sum(len(v) for t, v in before.items() if t not in summary.replaced_topics)
     meta_in, meta_out = index_mcap(run).metadata, index_mcap(summary.output).metadata
     assert {k: v for k, v in meta_out.items() if k != "follow.scene"} == meta_in
     assert meta_out["follow.scene"]["joint_topic"] == JOINTS_TOPIC
@@ -95,6 +98,38 @@ def test_exported_scene_composes_to_the_tcp_pose_at_the_joint_state_stamps(expor
         T = _tool_in_base(by_topic[scene.TF_STATIC_TOPIC], tfm)
         p = tcp[stamp]
         assert np.abs(T[:3, 3] - [p.x, p.y, p.z]).max() < 1e-9
+
+
+def test_a_replay_run_carries_its_scene_and_it_composes_to_the_tcp_pose(exported: tuple[Path, ExportSummary]) -> None:
+    run, summary = exported
+    index = index_mcap(run)
+    for topic in (scene.ROBOT_DESCRIPTION_TOPIC, scene.TF_STATIC_TOPIC, scene.TF_TOPIC, scene.CLOUD_TOPIC,
+                  scene.TARGET_MARKER_TOPIC, scene.GOAL_MARKER_TOPIC):
+        assert topic in index.topics, topic
+    by_topic: dict[str, list[Any]] = defaultdict(list)
+    for topic, _, _, msg in iter_messages(run, {TCP_TOPIC, JOINTS_TOPIC, scene.TF_TOPIC, scene.TF_STATIC_TOPIC}):
+        by_topic[topic].append(msg)
+    tcp = {_stamp(m): m.pose.position for m in by_topic[TCP_TOPIC]}
+    joints = {_stamp(m) for m in by_topic[JOINTS_TOPIC]}
+    tfs = by_topic[scene.TF_TOPIC]
+    duration_s = summary.duration_s
+    assert 0.9 * 50 * duration_s <= len(tfs) <= 50 * duration_s + 2  # run.scene_tf_rate_hz = 50
+    for tfm in tfs:
+        (stamp,) = {_stamp(ts) for ts in tfm.transforms}
+        assert stamp in joints
+        p = tcp[stamp]
+        assert np.abs(_tool_in_base(by_topic[scene.TF_STATIC_TOPIC], tfm)[:3, 3] - [p.x, p.y, p.z]).max() < 1e-9
+    # the clouds at run.scene_cloud_rate_hz (2 Hz), every 8th pixel of a 512 × 424 frame at most
+    assert 2 * duration_s - 1 <= index.counts[scene.CLOUD_TOPIC] <= 2 * duration_s + 1
+    # the export of such a run rebuilds the same scene
+    exported_tf = [m for _, _, _, m in iter_messages(summary.output, {scene.TF_TOPIC})]
+    assert [_stamp(m.transforms[0]) for m in exported_tf] == [_stamp(m.transforms[0]) for m in tfs]
+
+
+def test_a_run_without_the_scene(short_recording: Path, tmp_path: Path) -> None:
+    run = tmp_path / "bare.mcap"
+    run_cli("replay", str(short_recording), "--profile", "robust", "--set", "run.scene=false", "-o", str(run))
+    assert not {scene.TF_TOPIC, scene.ROBOT_DESCRIPTION_TOPIC, scene.CLOUD_TOPIC} & set(index_mcap(run).topics)
 
 
 def test_scene_topics_types_qos_and_cloud(exported: tuple[Path, ExportSummary]) -> None:

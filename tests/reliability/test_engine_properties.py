@@ -444,7 +444,7 @@ def test_the_run_log_reports_an_event_cleared_only_when_it_ends(tmp_path: Path) 
     envelope = SafetyEnvelope(profile.safety, profile.robot, model_by_name(profile.robot.model))
     q0 = np.radians(np.asarray(profile.robot.q_start_deg))
     envelope.reset(q0, 0.0)
-    run = RunLog(tmp_path / "run.mcap", profile.to_yaml(), force=False, camera_frame="cam")
+    run = RunLog(tmp_path / "run.mcap", profile, force=False, camera_frame="cam")
     log = SafetyLog(run)
     beyond = q0.copy()
     beyond[5] = 7.0  # past +2π: clamped every cycle

@@ -168,7 +168,7 @@ def test_runs_carry_candidates_and_decisions(tmp_path: Path) -> None:
 
     info = CameraInfo.kinect2_sd()
     pipe = make_pipeline(load_profile("robust").perception, info)
-    run = RunLog(tmp_path / "r.mcap", "name: t\n", force=True, camera_frame="cam")
+    run = RunLog(tmp_path / "r.mcap", load_profile("robust"), force=True, camera_frame="cam")
     det = pipe.process(next(open_hand_frames(1)))
     assert det.candidates_m is not None and det.tracking is not None
     run.candidates(1.0, det.candidates_m)

@@ -347,11 +347,73 @@ def hops_table(console: Console) -> None:
                           f"{s['p95_mm']:.1f}", str(int(np.count_nonzero(j > 20.0))), str(s["hops"]))
     console.print(table)
 
+
+def _pcl_frame(frame: DepthFrame, crop: bool, runs: int) -> tuple[float, float] | None:
+    """PCL 1.13's VoxelGrid and SOR medians (ms) on one frame's cloud (``pclbench``), or None without it."""
+    exe = shutil.which("pclbench")
+    if exe is None:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "f.xyz"
+        _cloud(frame, crop).astype("<f4").tofile(path)
+        out = subprocess.run([exe, str(path), str(runs), str(LEAF_M), str(SOR_K), str(SOR_STD)], capture_output=True,
+                             text=True, check=True).stdout
+    words = out.split("median ms:")[1].split()
+    return float(words[words.index("vg") + 1]), float(words[words.index("sor") + 1])
+
+
+def exact_vs_pcl(frames: list[DepthFrame], console: Console, repeats: int = 7) -> dict[str, float]:
+    """The exact VG + SOR chain against PCL 1.13 on the same clouds, frame by frame in turn (so both see the same
+    load): prints 'VG+SOR exact cropped frame ms' (and whole frame) with the ratio to PCL; returns the medians."""
+    found: dict[str, float] = {}
+    table = Table(title=f"Exact VG+SOR vs PCL 1.13 (pclbench), same clouds, interleaved, this run: ms median over "
+                        f"{len(frames)} frames × {repeats}, one core")
+    for col in ("frame", "VG", "SOR", "VG+SOR", "PCL VG", "PCL SOR", "PCL VG+SOR", "× PCL (VG+SOR)", "× PCL (SOR)"):
+        table.add_column(col, justify="right")
+    for crop in (True, False):
+        chain = _exact_stages(crop)
+        chain(frames[0])
+        ours: Stat = {}
+        pcl_vg: list[float] = []
+        pcl_sor: list[float] = []
+        for frame in frames:
+            for _ in range(repeats):
+                _record(ours, chain(frame)[0])
+            p = _pcl_frame(frame, crop, repeats)
+            if p is not None:
+                pcl_vg.append(p[0])
+                pcl_sor.append(p[1])
+        where = "cropped" if crop else "whole"
+        vg, sor, tot = (float(np.median(ours[key])) for key in ("voxel", "sor", "total"))
+        found[f"{where} ms"] = tot
+        line = f"VG+SOR exact {where} frame ms: {tot:.2f} (VG {vg:.2f}, SOR {sor:.2f})"
+        cells = [f"{where} frame", f"{vg:.2f}", f"{sor:.2f}", f"{tot:.2f}"]
+        if pcl_vg:
+            p_vg, p_sor = float(np.median(pcl_vg)), float(np.median(pcl_sor))
+            found[f"{where} pcl ms"] = p_vg + p_sor
+            found[f"{where} ratio"] = (p_vg + p_sor) / tot
+            line += f"; PCL 1.13 {p_vg + p_sor:.2f} (VG {p_vg:.2f}, SOR {p_sor:.2f}): {(p_vg + p_sor) / tot:.1f}× PCL"
+            cells += [f"{p_vg:.2f}", f"{p_sor:.2f}", f"{p_vg + p_sor:.2f}", f"{(p_vg + p_sor) / tot:.1f}",
+                      f"{p_sor / sor:.1f}"]
+        else:
+            line += "; PCL not installed (pclbench, ../shared/tools/pcl-oracle/build.sh)"
+            cells += ["", "", "", "", ""]
+        table.add_row(*cells)
+        print(line)
+    console.print(table)
+    return found
+
+
 def main() -> None:
-    """Run every chain on the same frames and print the tables."""
+    """Run every chain on the same frames and print the tables (FOLLOW_BENCH_QUICK=1: the exact chain against PCL
+    only)."""
     _one_core()
     frames = _frames()
     console = Console(width=170)
+    if os.environ.get("FOLLOW_BENCH_QUICK") == "1":
+        exact_vs_pcl(frames, console)
+        return
+    exact_vs_pcl(frames, console)
     for crop in (True, False):
         where = f"cropped to {CROP_M[0]}–{CROP_M[1]} m" if crop else "whole frame (no crop)"
         crop_set = [] if crop else ["perception.crop.enabled=false"]

@@ -1,47 +1,55 @@
 """PCL's per-point mean distance to the k nearest neighbours (StatisticalOutlierRemoval's statistic), exactly and fast.
 
 Points are counting-sorted into cubes of side ``cell_m`` (each cube's points contiguous, coordinates copied in that
-order). The cubes are processed one at a time: the 3×3×3 block around a cube is gathered once and shared by every
-point in it. A point's k + 1 nearest (itself included) are proven to lie in the block when at least k + 1 block points
-lie within the point's distance to the block's boundary; then they are picked by a threshold (guessed from the
-previous point, corrected by counting passes — secant steps, bisection when one overshoots — that vectorize) and the
-few extra candidates dropped; many extras (rare) are sorted instead. The points the block cannot prove (sparse parts,
-outliers, about 4 %) search a box of cubes around themselves, sized from the count they had and widened until it
-proves them, with the same threshold picking.
+order; a table of where each row of cubes starts lets searches skip empty rows). The cubes are processed one at a
+time: the 3×3×3 block around a cube is gathered once and shared by every point in it. A point's k + 1 nearest (itself
+included) are proven to lie in the block when at least k + 1 block points lie within the point's distance to the
+block's boundary; then they are picked by a threshold (guessed from the previous point, corrected by counting passes —
+secant steps, bisection when one overshoots — that vectorize), copied out of the cubes that reach within the threshold
+only, and their mean taken from the sum of all the candidates' square roots less the few largest. The points the block
+cannot prove (sparse parts, outliers, a few %) are searched after all the others, in the rows of cubes that meet a ball
+around them, widened until it holds k + 1 points; a point found on the way whose own k + 1 nearest are known bounds the
+radius (they all lie within the distance to it plus its radius).
 
 Squared distances are float32 ``dx² + dy² + dz²``, as FLANN (PCL's kd-tree) computes them. PCL sums the k square roots
 in double in ascending order and rounds the mean to float32; any summation order gives the same float32 unless the
 double sum lies within rounding of a float32 boundary, which is detected and then summed in PCL's order. The result
 is bit-identical to PCL's, whatever ``cell_m`` is (it only changes the speed).
+
+The kernel's work arrays are kept per thread between calls (sized to the largest cloud seen): a fresh allocation of
+them costs page faults that take a noticeable part of the run.
 """
 
 from __future__ import annotations
 
+import contextvars
 import math
 
 import numpy as np
 from numba import njit
 
 from follow.frames import Float32Array
-from follow.perception.grid import counting_sort
 
-# relative margin on the proof radius, far above float32 rounding of squared distances
+# relative margin on the proof and search radii, far above float32 rounding of squared distances
 _PROOF_MARGIN = 1e-5
-# the double sum's relative error bound between two summation orders of ≤ 1000 terms, with a wide margin
+# the double sum's error bound between two summation orders of ≤ 1000 terms, relative to the sum, with a wide margin
 _SUM_ORDER_TOL = 1e-12
 # cube side over the typical k-th neighbour distance: measured fastest (bench/perception.py), exact at any value
 CELL_FACTOR = 1.4
-# half-width (cubes) of the block shared by a cube's points (2 with half the cube side measured slower)
-BLOCK_HALF = 1
 # extra candidates beyond the k + 1 accepted before the threshold is tightened
 SLACK = 2
+# rows of cubes with at most this many points are searched whole (no look-up of the cubes' bounds)
+ROW_SCAN = 32
+_ONE = np.int32(1)
+_ZERO = np.int32(0)
+_U1 = np.uint64(1)
+_U0 = np.uint64(0)
+_IMAX = np.int32(0x7FFFFFFF)
 
 
 @njit(cache=True, nogil=True)
-def _sorted_grid(pts, cell):  # type: ignore[no-untyped-def]
-    """Counting sort of ``pts`` into cubes of side ``cell``: origin, dims, per-point cube coordinates, ``cstart`` (cube
-    c holds sorted positions ``cstart[c]:cstart[c + 1]``), ``order`` (sorted position → point), coordinates in sorted
-    order, and each sorted point's cube key."""
+def _grid_dims(pts, cell):  # type: ignore[no-untyped-def]
+    """Origin (float64, the per-axis minimum) and cube counts per axis of the grid of side ``cell`` over ``pts``."""
     n = pts.shape[0]
     origin = np.empty(3)
     dims = np.empty(3, np.int64)
@@ -53,72 +61,99 @@ def _sorted_grid(pts, cell):  # type: ignore[no-untyped-def]
             hi = max(hi, pts[i, a])
         origin[a] = lo
         dims[a] = np.int64(math.floor((hi - lo) / cell)) + 1
-    keys = np.empty(n, np.int64)
+    return origin, dims
+
+
+@njit(cache=True, nogil=True)
+def _sort_into(pts, cell, origin, dims, cstart, rows, order, xs, ys, zs, keys, skeys):  # type: ignore[no-untyped-def]
+    """Stable counting sort of ``pts`` into the cubes: cube c holds sorted positions ``cstart[c]:cstart[c + 1]``,
+    ``order`` maps a sorted position to its point, xs/ys/zs are the coordinates and ``skeys`` the cube in sorted order;
+    row r of cubes (all x for one y, z) starts at ``rows[r]``."""
+    n = pts.shape[0]
+    d0 = dims[0]
+    d1 = dims[1]
+    ncell = d0 * d1 * dims[2]
+    for c in range(ncell + 2):
+        cstart[c] = 0
     for i in range(n):
-        c0 = min(np.int64(math.floor((pts[i, 0] - origin[0]) / cell)), dims[0] - 1)
-        c1 = min(np.int64(math.floor((pts[i, 1] - origin[1]) / cell)), dims[1] - 1)
+        c0 = min(np.int64(math.floor((pts[i, 0] - origin[0]) / cell)), d0 - 1)
+        c1 = min(np.int64(math.floor((pts[i, 1] - origin[1]) / cell)), d1 - 1)
         c2 = min(np.int64(math.floor((pts[i, 2] - origin[2]) / cell)), dims[2] - 1)
-        keys[i] = c0 + dims[0] * (c1 + dims[1] * c2)
-    cstart = np.zeros(dims[0] * dims[1] * dims[2] + 1, np.int64)
-    order = counting_sort(keys, cstart)
-    xs = np.empty(n, np.float32)
-    ys = np.empty(n, np.float32)
-    zs = np.empty(n, np.float32)
-    skeys = np.empty(n, np.int64)
-    for t in range(n):
-        j = order[t]
-        xs[t] = pts[j, 0]
-        ys[t] = pts[j, 1]
-        zs[t] = pts[j, 2]
-        skeys[t] = keys[j]
-    return origin, dims, cstart, order, xs, ys, zs, skeys
+        key = c0 + d0 * (c1 + d1 * c2)
+        keys[i] = key
+        cstart[key + 2] += 1
+    acc = 0
+    for c in range(ncell + 2):
+        acc += cstart[c]
+        cstart[c] = acc
+    # cstart[key + 1] is now where cube key starts; placing its points moves it to where cube key + 1 starts
+    for i in range(n):
+        key = keys[i]
+        t = cstart[key + 1]
+        cstart[key + 1] = t + 1
+        order[t] = i
+        xs[t] = pts[i, 0]
+        ys[t] = pts[i, 1]
+        zs[t] = pts[i, 2]
+        skeys[t] = key
+    nrow = d1 * dims[2]
+    for r in range(nrow):
+        rows[r] = cstart[r * d0]
+    rows[nrow] = n
 
 
 @njit(cache=True, nogil=True)
-def _block_size(cstart, dims, c0, c1, c2, h):  # type: ignore[no-untyped-def]
-    m = 0
-    for a in range(max(c2 - h, 0), min(c2 + h + 1, dims[2])):
-        for b in range(max(c1 - h, 0), min(c1 + h + 1, dims[1])):
-            base = dims[0] * (b + dims[1] * a)
-            m += cstart[base + min(c0 + h, dims[0] - 1) + 1] - cstart[base + max(c0 - h, 0)]
-    return m
+def _gather(cstart, dims, xs, ys, zs, c0, c1, c2, bx, by, bz, boff):  # type: ignore[no-untyped-def]
+    """Copy the 3×3×3 cubes around (c0, c1, c2) into bx, by, bz; ``boff[4·(3·ai + bi) + xi]`` is where cube
+    (c0 − 1 + xi, c1 − 1 + bi, c2 − 1 + ai) starts there (xi = 3: where that row ends). Returns the count."""
+    d0 = dims[0]
+    d1 = dims[1]
+    m = _U0
+    for ai in range(3):
+        a = c2 - 1 + ai
+        for bi in range(3):
+            b = c1 - 1 + bi
+            r = 4 * (3 * ai + bi)
+            if a < 0 or a >= dims[2] or b < 0 or b >= d1:
+                for xi in range(4):
+                    boff[r + xi] = m
+                continue
+            base = d0 * (b + d1 * a)
+            for xi in range(3):
+                boff[r + xi] = m
+                x = c0 - 1 + xi
+                if x < 0 or x >= d0:
+                    continue
+                for j in range(np.uint64(cstart[base + x]), np.uint64(cstart[base + x + 1])):
+                    bx[m] = xs[j]
+                    by[m] = ys[j]
+                    bz[m] = zs[j]
+                    m += _U1
+            boff[r + 3] = m
+    return np.int64(m)
 
 
-@njit(cache=True, nogil=True)
-def _gather(cstart, dims, xs, ys, zs, c0, c1, c2, h, bx, by, bz):  # type: ignore[no-untyped-def]
-    """Copy the points of the block of half-width ``h`` cubes around cube (c0, c1, c2) into bx, by, bz."""
-    m = 0
-    for a in range(max(c2 - h, 0), min(c2 + h + 1, dims[2])):
-        for b in range(max(c1 - h, 0), min(c1 + h + 1, dims[1])):
-            base = dims[0] * (b + dims[1] * a)
-            for j in range(cstart[base + max(c0 - h, 0)], cstart[base + min(c0 + h, dims[0] - 1) + 1]):
-                bx[m] = xs[j]
-                by[m] = ys[j]
-                bz[m] = zs[j]
-                m += 1
-    return m
-
-
-@njit(cache=True, nogil=True)
-def _proof_sq(px, py, pz, origin, dims, cell, c0, c1, c2, h):  # type: ignore[no-untyped-def]
-    """Squared radius (float32, shrunk by a margin) within which every point lies inside the block: the distance from
-    the query to the block's nearest face; faces beyond the grid's edge do not count (nothing lies there)."""
+@njit(cache=True, nogil=True, inline="always")
+def _proof_sq(px, py, pz, origin, dims, cell, c0, c1, c2):  # type: ignore[no-untyped-def]
+    """Squared radius (float32, shrunk by a margin) within which every point lies inside the 3×3×3 block: the distance
+    from the query to the block's nearest face; faces beyond the grid's edge do not count (nothing lies there)."""
     r = 1e30
-    if c0 - h > 0:
-        r = min(r, px - (origin[0] + (c0 - h) * cell))
-    if c0 + h + 1 < dims[0]:
-        r = min(r, origin[0] + (c0 + h + 1) * cell - px)
-    if c1 - h > 0:
-        r = min(r, py - (origin[1] + (c1 - h) * cell))
-    if c1 + h + 1 < dims[1]:
-        r = min(r, origin[1] + (c1 + h + 1) * cell - py)
-    if c2 - h > 0:
-        r = min(r, pz - (origin[2] + (c2 - h) * cell))
-    if c2 + h + 1 < dims[2]:
-        r = min(r, origin[2] + (c2 + h + 1) * cell - pz)
+    if c0 - 1 > 0:
+        r = min(r, px - (origin[0] + (c0 - 1) * cell))
+    if c0 + 2 < dims[0]:
+        r = min(r, origin[0] + (c0 + 2) * cell - px)
+    if c1 - 1 > 0:
+        r = min(r, py - (origin[1] + (c1 - 1) * cell))
+    if c1 + 2 < dims[1]:
+        r = min(r, origin[1] + (c1 + 2) * cell - py)
+    if c2 - 1 > 0:
+        r = min(r, pz - (origin[2] + (c2 - 1) * cell))
+    if c2 + 2 < dims[2]:
+        r = min(r, origin[2] + (c2 + 2) * cell - pz)
     if r >= 1e30:
         return np.float32(np.inf)
-    return np.float32((max(r, 0.0) * (1.0 - _PROOF_MARGIN)) ** 2)
+    r = max(r, 0.0) * (1.0 - _PROOF_MARGIN)
+    return np.float32(r * r)
 
 
 @njit(cache=True, nogil=True)
@@ -139,50 +174,103 @@ def _sqrt_sum(sel, n):  # type: ignore[no-untyped-def]
     return acc
 
 
-@njit(cache=True, nogil=True)
-def _mean_of_smallest(sel, c, k1, k):  # type: ignore[no-untyped-def]
-    """Mean distance from the k1 = k + 1 smallest of ``sel[:c]`` (squared, self included); also their largest."""
-    for e in range(c - k1):  # drop the c − k1 largest (c − k1 is small)
-        last = c - 1 - e
-        im = 0
-        vm = sel[0]
-        for j in range(1, last + 1):
-            if sel[j] > vm:
-                im = j
-                vm = sel[j]
-        sel[im] = sel[last]
-    top = sel[0]
-    for j in range(1, k1):
-        top = max(top, sel[j])
-    acc = _sqrt_sum(sel, k1)
-    lo = np.float32(acc * (1.0 - _SUM_ORDER_TOL) / k)
-    hi = np.float32(acc * (1.0 + _SUM_ORDER_TOL) / k)
+@njit(cache=True, nogil=True, inline="always")
+def _imax_below(bits, c, b):  # type: ignore[no-untyped-def]
+    """The largest of ``bits[:c]`` below ``b`` (−1 if none): squared distances are ≥ +0, so their float32 bit patterns
+    order as the values do, and integer maxima vectorize."""
+    v = np.int32(-1)
+    for j in range(c):
+        x = bits[j]
+        v = max(v, x if x < b else np.int32(-1))
+    return v
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _icount_eq(bits, c, v):  # type: ignore[no-untyped-def]
+    n = _ZERO
+    for j in range(c):
+        n = np.int32(n + (_ONE if bits[j] == v else _ZERO))
+    return np.int64(n)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _mean_sel(sel, c, k1, k, sc):  # type: ignore[no-untyped-def]
+    """Mean distance from the k1 = k + 1 smallest of ``sel[:c]`` (c ≥ k1, squared, self included) and the largest of
+    them: the sum over all c less the c − k1 largest (found by vectorized maxima); an error bound relative to the
+    whole sum decides whether the float32 mean is certain, else it is summed in PCL's order. ``sc``: int32 scratch."""
+    bits = sel.view(np.int32)
+    sf = sc.view(np.float32)
+    acc_all = _sqrt_sum(sel, c)
+    topb = _imax_below(bits, c, _IMAX)
+    e_left = c - k1
+    dropped = 0.0
+    while e_left > 0:
+        n_at = _icount_eq(bits, c, topb)
+        sc[0] = topb
+        tv = math.sqrt(np.float64(sf[0]))
+        if n_at > e_left:
+            dropped += e_left * tv
+            e_left = 0
+        else:
+            dropped += n_at * tv
+            e_left -= n_at
+            topb = _imax_below(bits, c, topb)
+    sc[0] = topb
+    top = sf[0]
+    acc = acc_all - dropped
+    err = _SUM_ORDER_TOL * acc_all
+    lo = np.float32((acc - err) / k)
+    hi = np.float32((acc + err) / k)
     if lo == hi:
         return lo, top
-    return _ordered_mean(np.sort(sel[:k1]), k), top
+    return _ordered_mean(np.sort(sel[:c]), k), top
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _count_within(d2s, m, tg):  # type: ignore[no-untyped-def]
-    c = 0
+    c = _ZERO  # int32 lanes: twice the vector width of int64
     for j in range(m):
-        c += 1 if d2s[j] <= tg else 0
-    return c
+        c = np.int32(c + (_ONE if d2s[j] <= tg else _ZERO))
+    return np.int64(c)
 
 
 @njit(cache=True, nogil=True)
-def _select_mean(d2s, m, c, tg, r2, k1, k, sel):  # type: ignore[no-untyped-def]
-    """From the m squared distances ``d2s`` of a block whose proof radius² is ``r2``, with ``c`` of them ≤ the guess
-    ``tg``: raise the threshold (counting) until k1 lie within it, or give up at r2 (ok False; then ``top`` is the
-    count within r2). Then the mean of the k1 smallest and their largest."""
+def _compact(d2s, m, tg, sel):  # type: ignore[no-untyped-def]
+    """The values of ``d2s[:m]`` that are ≤ tg into ``sel`` (in some order), in two interleaved streams; their count."""
+    mu = np.uint64(m)
+    h = mu >> _U1
+    a = _U0
+    b = h
+    for j in range(h):
+        u = d2s[j]
+        w = d2s[h + j]
+        sel[a] = u
+        a += _U1 if u <= tg else _U0
+        sel[b] = w
+        b += _U1 if w <= tg else _U0
+    for j in range(h, b):
+        sel[a] = sel[j]
+        a += _U1
+    for j in range(h + h, mu):
+        u = d2s[j]
+        sel[a] = u
+        a += _U1 if u <= tg else _U0
+    return np.int64(a)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _tighten(d2s, m, c, tg, r2, k1):  # type: ignore[no-untyped-def]
+    """From the m squared distances ``d2s`` whose proof radius² is ``r2``, with ``c`` of them ≤ the guess ``tg``:
+    raise the threshold (counting) until k1 lie within it, or give up at r2 (ok False, with the count within r2);
+    then lower it (secant on the count, bisection when it overshoots) to a few extra candidates."""
     while c < k1 and tg < r2:
         # on a surface the count grows about linearly with the squared radius
         tg = min(np.float32(tg * max(1.25, (k1 + 2.0) / max(c, 1))), r2)
         c = _count_within(d2s, m, tg)
     if c < k1:
-        return False, np.float32(0.0), np.float32(c)
+        return False, tg, c
     lo = np.float32(0.0)
-    for _ in range(8):  # tighten (secant on the count, bisection when it overshoots) to a few extra candidates
+    for _ in range(8):
         if c <= k1 + SLACK:
             break
         tight = np.float32(tg * (k1 + 2.0) / c)
@@ -193,80 +281,126 @@ def _select_mean(d2s, m, c, tg, r2, k1, k, sel):  # type: ignore[no-untyped-def]
             tg, c = tight, ct
         else:
             lo = tight
-    c = 0
-    for j in range(m):
-        sel[c] = d2s[j]
-        c += 1 if d2s[j] <= tg else 0
+    return True, tg, c
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _finish(sel, c, k1, k, sc):  # type: ignore[no-untyped-def]
+    """Mean and largest of the k1 smallest of the c candidates ``sel[:c]``; many extras (rare) are sorted instead."""
     if c > k1 + 16:
         s = np.sort(sel[:c])
-        return True, _ordered_mean(s, k), s[k1 - 1]
-    mean, top = _mean_of_smallest(sel, c, k1, k)
-    return True, mean, top
+        return _ordered_mean(s, k), s[k1 - 1]
+    return _mean_sel(sel, c, k1, k, sc)
 
 
 @njit(cache=True, nogil=True)
-def _box_fallback(origin, dims, cstart, xs, ys, zs, cell, px, py, pz, k1, k, rad, buf, sel):  # type: ignore[no-untyped-def]
-    """The cubes overlapping the box of half-side ``rad`` (m) around the query, widened until k1 points lie within
-    its proof radius (the distance to the box's faces inside the grid). ``buf``, ``sel`` are reusable float32
-    buffers; returns the mean, the largest of the k1 squared distances and the (grown) buffers."""
-    p = (px, py, pz)
-    lo = np.empty(3, np.int64)
-    hi = np.empty(3, np.int64)
+def _ball(origin, dims, cell, cstart, rows, xs, ys, zs, px, py, pz, tg, k1, k, buf, sel, sc, ibuf, tops):  # type: ignore[no-untyped-def]
+    """Every point within sqrt(tg) of the query, from the rows of cubes that meet that ball; tg grows until k1 lie
+    within it: by the count found (a surface: count ∝ radius²), or to the bound a found point with known k1 nearest
+    (``tops``, its k1-th squared distance, −1 when unknown) gives. Returns the mean and the k1-th squared distance."""
+    ox = origin[0]
+    oy = origin[1]
+    oz = origin[2]
+    d0 = dims[0]
+    d1 = dims[1]
+    d2 = dims[2]
+    inv = 1.0 / cell
+    big = 4.0 * cell * (d0 + d1 + d2 + 2.0)  # a ball this wide holds every point
     while True:
-        r = 1e30
-        for a in range(3):
-            top_a = dims[a] - 1
-            hi[a] = min(np.int64(math.floor((p[a] + rad - origin[a]) / cell)), top_a)
-            lo_a = np.int64(math.floor((p[a] - rad - origin[a]) / cell))
-            lo[a] = 0 if lo_a < 0 else (hi[a] if lo_a > hi[a] else lo_a)
-            if lo[a] > 0:
-                r = min(r, p[a] - (origin[a] + lo[a] * cell))
-            if hi[a] + 1 < dims[a]:
-                r = min(r, origin[a] + (hi[a] + 1) * cell - p[a])
-        r2 = np.float32(np.inf) if r >= 1e30 else np.float32((max(r, 0.0) * (1.0 - _PROOF_MARGIN)) ** 2)
-        m = 0
-        for a in range(lo[2], hi[2] + 1):
-            for b in range(lo[1], hi[1] + 1):
-                base = dims[0] * (b + dims[1] * a)
-                m += cstart[base + hi[0] + 1] - cstart[base + lo[0]]
-        if m > buf.shape[0]:
-            buf = np.empty(2 * m, np.float32)
-            sel = np.empty(2 * m, np.float32)
-        m = 0
-        for a in range(lo[2], hi[2] + 1):
-            for b in range(lo[1], hi[1] + 1):
-                base = dims[0] * (b + dims[1] * a)
-                for j in range(cstart[base + lo[0]], cstart[base + hi[0] + 1]):
-                    dx = xs[j] - px
-                    dy = ys[j] - py
-                    dz = zs[j] - pz
-                    buf[m] = dx * dx + dy * dy + dz * dz
-                    m += 1
-        tg = min(np.float32(rad * rad), r2)
-        c = _count_within(buf, m, tg)
-        ok, mean, top = _select_mean(buf, m, c, tg, r2, k1, k, sel)
-        if ok:
-            return mean, top, buf, sel
-        rad *= 2.0 if top < 1.0 else min(2.0, max(1.2, math.sqrt((k1 + 2.0) / top)))  # the box grows past the grid
+        r = math.sqrt(np.float64(tg)) * (1.0 + _PROOF_MARGIN) + 1e-12
+        rr = r * r
+        l0 = np.int64(max(math.floor((pz - r - oz) * inv), 0))
+        l1 = np.int64(min(math.floor((pz + r - oz) * inv), d2 - 1))
+        j0 = np.int64(max(math.floor((py - r - oy) * inv), 0))
+        j1 = np.int64(min(math.floor((py + r - oy) * inv), d1 - 1))
+        c = _U0
+        for lz in range(l0, l1 + 1):
+            zlo = oz + lz * cell
+            bz = max(zlo - pz, pz - (zlo + cell), 0.0)
+            rz = rr - bz * bz
+            if rz < 0.0:
+                continue
+            for j in range(j0, j1 + 1):
+                rid = j + d1 * lz
+                ra = rows[rid]
+                rb = rows[rid + 1]
+                if ra == rb:
+                    continue
+                ylo = oy + j * cell
+                by = max(ylo - py, py - (ylo + cell), 0.0)
+                ry = rz - by * by
+                if ry < 0.0:
+                    continue
+                if rb - ra > ROW_SCAN:
+                    rx = math.sqrt(ry)
+                    i0 = np.int64(max(math.floor((px - rx - ox) * inv), 0))
+                    i1 = np.int64(min(math.floor((px + rx - ox) * inv), d0 - 1))
+                    if i1 < i0:
+                        continue
+                    base = d0 * rid
+                    ra = cstart[base + i0]
+                    rb = cstart[base + i1 + 1]
+                for s in range(np.uint64(ra), np.uint64(rb)):
+                    dx = xs[s] - px
+                    dy = ys[s] - py
+                    dz = zs[s] - pz
+                    d = dx * dx + dy * dy + dz * dz
+                    buf[c] = d
+                    ibuf[c] = s
+                    c += _U1 if d <= tg else _U0
+        ci = np.int64(c)
+        if ci >= k1 or r > big:  # past big every point was counted: fewer than k1 in all (not called so)
+            break
+        bound = np.inf
+        for e in range(ci):
+            tp = tops[ibuf[e]]
+            if tp >= 0.0 and buf[e] > 0.0:
+                bound = min(bound, (math.sqrt(np.float64(buf[e])) + math.sqrt(np.float64(tp))) ** 2)
+        if bound < np.inf:
+            tg = max(np.float32(bound * (1.0 + 1e-4)), np.float32(tg * 1.05))
+        else:
+            tg = np.float32(tg * (4.0 if ci < 2 else max(1.25, 1.1 * (k1 + 1.0) / ci)))
+    ok, tg, _ = _tighten(buf, ci, ci, tg, tg, k1)
+    if not ok:
+        return np.float32(0.0), np.float32(0.0)
+    return _finish(sel, _compact(buf, ci, tg, sel), k1, k, sc)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _block_d2(bx, by, bz, m, px, py, pz, tg, d2s):  # type: ignore[no-untyped-def]
+    """Squared distances from the query to the m block points into d2s; how many are ≤ tg."""
+    c = _ZERO
+    for j in range(m):
+        dx = bx[j] - px
+        dy = by[j] - py
+        dz = bz[j] - pz
+        d = dx * dx + dy * dy + dz * dz
+        d2s[j] = d
+        c = np.int32(c + (_ONE if d <= tg else _ZERO))
+    return np.int64(c)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _compact_near(d2s, boff, xlo, xhi, ylo, yhi, zlo, zhi, tg, sel):  # type: ignore[no-untyped-def]
+    """The values ≤ tg from the block's cubes in columns xlo..xhi − 1, rows ylo..yhi and layers zlo..zhi."""
+    c = _U0
+    for ai in range(zlo, zhi + 1):
+        for bi in range(ylo, yhi + 1):
+            r = 4 * (3 * ai + bi)
+            for j in range(np.uint64(boff[r + xlo]), np.uint64(boff[r + xhi])):
+                u = d2s[j]
+                sel[c] = u
+                c += _U1 if u <= tg else _U0
+    return np.int64(c)
 
 
 @njit(cache=True, nogil=True)
-def mean_knn_dists(pts, k, cell):  # type: ignore[no-untyped-def]
-    """For every point of ``pts`` (n ≥ k + 1, float32, finite), PCL's mean distance to its k nearest other points."""
-    n = pts.shape[0]
-    origin, dims, cstart, order, xs, ys, zs, skeys = _sorted_grid(pts, cell)
+def _means(origin, dims, cell, cstart, rows, order, xs, ys, zs, skeys, k, guess, slack, out,  # type: ignore[no-untyped-def]
+           bx, by, bz, d2s, sel, fbuf, tops, ptg, boff, sc, pend, ibuf):
+    """The mean distances of every sorted point into ``out`` (by original index); see the module."""
+    n = xs.shape[0]
     k1 = k + 1
-    hb = BLOCK_HALF
-    out = np.zeros(n, np.float32)
-    cap = 64
-    bx = np.empty(cap, np.float32)
-    by = np.empty(cap, np.float32)
-    bz = np.empty(cap, np.float32)
-    d2s = np.empty(cap, np.float32)
-    sel = np.empty(cap, np.float32)
-    fbuf = np.empty(1024, np.float32)
-    fsel = np.empty(1024, np.float32)
-    guess = np.float32(cell * cell)
+    npend = 0
     t0 = 0
     while t0 < n:
         key = skeys[t0]
@@ -274,45 +408,89 @@ def mean_knn_dists(pts, k, cell):  # type: ignore[no-untyped-def]
         c0 = key % dims[0]
         c1 = (key // dims[0]) % dims[1]
         c2 = key // (dims[0] * dims[1])
-        m = _block_size(cstart, dims, c0, c1, c2, hb)
-        if m > cap:
-            while m > cap:
-                cap *= 2
-            bx = np.empty(cap, np.float32)
-            by = np.empty(cap, np.float32)
-            bz = np.empty(cap, np.float32)
-            d2s = np.empty(cap, np.float32)
-            sel = np.empty(cap, np.float32)
-        _gather(cstart, dims, xs, ys, zs, c0, c1, c2, hb, bx, by, bz)
+        m = _gather(cstart, dims, xs, ys, zs, c0, c1, c2, bx, by, bz, boff)
+        fx = origin[0] + c0 * cell
+        fy = origin[1] + c1 * cell
+        fz = origin[2] + c2 * cell
         for t in range(t0, t1):
             px = xs[t]
             py = ys[t]
             pz = zs[t]
-            r2 = _proof_sq(px, py, pz, origin, dims, cell, c0, c1, c2, hb)
+            r2 = _proof_sq(px, py, pz, origin, dims, cell, c0, c1, c2)
             ok = False
-            mean = np.float32(0.0)
-            top = np.float32(0.0)
+            c = 0
             if m >= k1:
-                # a threshold a little above the k+1-th distance, from the previous point; counted as computed
+                # a threshold a little above the k+1-th distance, from the previous point
                 tg = min(guess, r2)
-                for j in range(m):
-                    dx = bx[j] - px
-                    dy = by[j] - py
-                    dz = bz[j] - pz
-                    d2s[j] = dx * dx + dy * dy + dz * dz
-                c = _count_within(d2s, m, tg)
-                ok, mean, top = _select_mean(d2s, m, c, tg, r2, k1, k, sel)
+                c = _block_d2(bx, by, bz, m, px, py, pz, tg, d2s)
+                ok, tg, c = _tighten(d2s, m, c, tg, r2, k1)
+                if ok:
+                    # the neighbour cubes farther than the threshold hold no candidate
+                    rp = math.sqrt(np.float64(tg)) * (1.0 + _PROOF_MARGIN) + slack
+                    qx = np.float64(px) - fx
+                    qy = np.float64(py) - fy
+                    qz = np.float64(pz) - fz
+                    cn = _compact_near(d2s, boff, 0 if qx <= rp else 1, 3 if cell - qx <= rp else 2,
+                                       0 if qy <= rp else 1, 2 if cell - qy <= rp else 1,
+                                       0 if qz <= rp else 1, 2 if cell - qz <= rp else 1, tg, sel)
+                    if cn != c:  # cannot happen; the whole block then
+                        cn = _compact(d2s, m, tg, sel)
+                    mean, top = _finish(sel, cn, k1, k, sc)
+                    guess = np.float32(max(top, np.float32(1e-12)) * 1.1)
+                    tops[t] = top
+                    out[order[t]] = mean
             if not ok:
-                # fewer than k1 within sqrt(r2) (top holds the count): search a box about sqrt(k1 / count) wider
-                grow = 2.0 if m < k1 or top < 1.0 else max(1.2, math.sqrt((k1 + 2.0) / top))
-                rad = min(max(math.sqrt(r2) * grow, 0.5 * cell), cell * (max(dims[0], dims[1], dims[2]) + 1.0))
-                mean, top, fbuf, fsel = _box_fallback(origin, dims, cstart, xs, ys, zs, cell, px, py, pz, k1, k, rad,
-                                                      fbuf, fsel)
-            out[order[t]] = mean
-            if ok:
-                guess = np.float32(max(top, np.float32(1e-12)) * 1.1)
+                # fewer than k1 within sqrt(r2) (c of them): searched after the others, from a ball about
+                # sqrt(k1 / c) wider
+                cnt = np.float32(c) if m >= k1 else np.float32(0.0)
+                pend[npend] = t
+                ptg[npend] = np.float32(r2 * (4.0 if cnt < 2.0 else max(1.25, 1.1 * (k1 + 1.0) / cnt)))
+                npend += 1
+                tops[t] = -1.0
         t0 = t1
+    for e in range(npend):
+        t = pend[e]
+        mean, top = _ball(origin, dims, cell, cstart, rows, xs, ys, zs, xs[t], ys[t], zs[t], ptg[e], k1, k, fbuf, sel,
+                          sc, ibuf, tops)
+        tops[t] = top
+        out[order[t]] = mean
     return out
+
+
+# each thread (and asyncio task) sees its own context, so concurrent filters never share these arrays
+_WORK: contextvars.ContextVar[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None] = (
+    contextvars.ContextVar("follow_knn_work", default=None))
+
+
+def _work(n: int, ncell: int, nrow: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                  np.ndarray]:
+    """This thread's work arrays, grown to hold ``n`` points, ``ncell`` cubes and ``nrow`` rows."""
+    w = _WORK.get()
+    if w is None or w[0].shape[1] < n or w[2].shape[0] < ncell + 2 or w[3].shape[0] < nrow + 1:
+        old = (0, 0, 0) if w is None else (w[0].shape[1], w[2].shape[0], w[3].shape[0])
+        cap, ccap, rcap = max(n, 1024, old[0]), max(ncell + 2, 1024, old[1]), max(nrow + 1, 1024, old[2])
+        w = (np.empty((11, cap), np.float32), np.empty((5, cap), np.int64), np.empty(ccap, np.int32),
+             np.empty(rcap, np.int64), np.empty(36, np.int64), np.empty(1, np.int32))
+        _WORK.set(w)
+    return w
+
+
+def mean_knn_dists(pts: Float32Array, k: int, cell: float) -> Float32Array:
+    """For every point of ``pts`` (n ≥ k + 1, ``(n, 3)`` C-contiguous float32, finite), PCL's mean distance to its k
+    nearest other points, with cubes of side ``cell`` (m; any value gives the same result)."""
+    n = pts.shape[0]
+    origin, dims = _grid_dims(pts, cell)
+    ncell = int(dims[0]) * int(dims[1]) * int(dims[2])
+    nrow = int(dims[1]) * int(dims[2])
+    f, i, cstart, rows, boff, sc = _work(n, ncell, nrow)
+    xs, ys, zs = f[0, :n], f[1, :n], f[2, :n]
+    order, keys, skeys = i[0, :n], i[1, :n], i[2, :n]
+    _sort_into(pts, cell, origin, dims, cstart, rows, order, xs, ys, zs, keys, skeys)
+    out = np.empty(n, np.float32)
+    # absolute slack of the cube pruning: float64 rounding of the coordinates, far below it
+    slack = 1e-6 * cell + 1e-12 * (float(np.abs(origin).max()) + cell * float(dims.max()))
+    return np.asarray(_means(origin, dims, cell, cstart, rows, order, xs, ys, zs, skeys, k, np.float32(cell * cell),
+                             slack, out, f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], boff, sc, i[3], i[4]))
 
 
 @njit(cache=True, nogil=True)
@@ -344,18 +522,51 @@ def _bounds(pts):  # type: ignore[no-untyped-def]
     for a in range(3):
         lo[a] = pts[0, a]
         hi[a] = pts[0, a]
-    for i in range(pts.shape[0]):
-        for a in range(3):
+    for a in range(3):
+        for i in range(pts.shape[0]):
             lo[a] = min(lo[a], pts[i, a])
             hi[a] = max(hi[a], pts[i, a])
     return lo, hi
+
+
+@njit(cache=True, nogil=True)
+def kth_radius(pts, k, samples):  # type: ignore[no-untyped-def]
+    """Median distance (m) from ``samples`` evenly spaced points of ``pts`` to their k-th nearest other point, over
+    every ``stride``-th point with k // stride neighbours, stride = min(k // 4, n // 256) (speed only: it sizes the
+    cubes); a small sorted buffer keeps the nearest, so nothing is allocated per sample."""
+    n = pts.shape[0]
+    stride = max(1, min(k // 4, n // 256))
+    kk = max(1, k // stride)
+    m = (n + stride - 1) // stride
+    kk = min(kk, m - 1)
+    s = min(samples, m)
+    radii = np.empty(s)
+    best = np.empty(kk + 1, np.float32)
+    for i in range(s):
+        q = ((i * m) // s) * stride
+        for e in range(kk + 1):
+            best[e] = np.float32(np.inf)
+        for jj in range(m):
+            j = jj * stride
+            dx = pts[j, 0] - pts[q, 0]
+            dy = pts[j, 1] - pts[q, 1]
+            dz = pts[j, 2] - pts[q, 2]
+            d = dx * dx + dy * dy + dz * dz
+            if d < best[kk]:
+                e = kk
+                while e > 0 and best[e - 1] > d:
+                    best[e] = best[e - 1]
+                    e -= 1
+                best[e] = d
+        radii[i] = math.sqrt(best[kk])
+    return np.median(radii)
 
 
 def knn_cell_m(points: Float32Array, k: int, r_k_m: float) -> float:
     """The cube side (m) for :func:`mean_knn_dists`: CELL_FACTOR × the typical k-th neighbour distance ``r_k_m``, so most
     points are proven by their 3×3×3 block, grown until the grid has at most 4 M cubes."""
     del k
-    cell = max(CELL_FACTOR * r_k_m / BLOCK_HALF, 1e-6)
+    cell = max(CELL_FACTOR * r_k_m, 1e-6)
     lo, hi = _bounds(points)
     while float(np.prod(np.floor((hi - lo) / cell) + 1)) > 4_000_000:
         cell *= 1.25

@@ -42,10 +42,8 @@ def sor_mean_distances(cloud: Float32Array, k: int) -> tuple[Float32Array, BoolA
     if n < k + 1 or n <= BRUTE_FORCE_MAX_POINTS:
         out[ok] = knn.mean_knn_dists_brute(good, k)
     else:
-        # every stride-th point: its (k // stride)-th neighbour lies about as far as the k-th in the whole cloud
-        stride = max(1, min(k // 4, n // 256))
-        sub = np.ascontiguousarray(good[::stride])
-        r_k = float(grid.kth_radius_sample(sub, max(1, k // stride), CELL_SAMPLES))
+        # over every stride-th point: its (k // stride)-th neighbour lies about as far as the k-th in the whole cloud
+        r_k = float(knn.kth_radius(good, k, CELL_SAMPLES))
         means = knn.mean_knn_dists(good, k, knn.knn_cell_m(good, k, r_k))
         if every:
             return means, ok

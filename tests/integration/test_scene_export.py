@@ -230,6 +230,26 @@ def test_view_3d_writes_an_rrd_with_the_scene(exported: tuple[Path, ExportSummar
         assert rows.get("/" + entity, 0) > 1, entity
     assert any(e.startswith(f"/{view3d.ENTITY_ROBOT}/") and "visual" in e for e in rows)
     assert rows[f"/{view3d.ENTITY_JOINTS}/elbow_joint"] >= 0.9 * 50 * 3.0
+    # read back headlessly: each joint transform is the URDF joint's origin turned by the angle logged at its time
+    from follow.geometry import quat_to_matrix
+    from follow.kinematics import UR5
+
+    logged = [(round(rosmsg.stamp_of(m) * 1e9), np.asarray(m.position)) for _, _, _, m in iter_messages(run, {JOINTS_TOPIC})]
+    t0_ns = logged[0][0]
+    angle_at = {t: q for t, q in logged}
+    checked = 0
+    for i, joint in enumerate(urdf.revolute_joints(UR5)):
+        for chunk in RrdReader(rrd).stream():
+            if chunk.entity_path != f"/{view3d.ENTITY_JOINTS}/{joint.name}" or chunk.is_static:
+                continue
+            for row in chunk.to_record_batch().to_pylist():
+                q = angle_at[t0_ns + round(row["time"].total_seconds() * 1e9)]
+                want = joint.transform(q[i])
+                (x, y, z, w), = row["Transform3D:quaternion"]
+                assert np.abs(quat_to_matrix(x, y, z, w) - want[:3, :3]).max() < 1e-6  # float32 in the .rrd
+                assert np.abs(np.asarray(row["Transform3D:translation"][0]) - want[:3, 3]).max() < 1e-6
+                checked += 1
+    assert checked >= 6 * 0.9 * 50 * 3.0
 
 
 def test_view_3d_without_rerun_is_one_line(tmp_path: Path) -> None:
@@ -264,3 +284,16 @@ def test_follow_export_and_view_3d_commands(exported: tuple[Path, ExportSummary]
     assert saved["rrd"] == str(rrd) and rrd.stat().st_size > 10_000
     usage = run_follow("view", str(run))
     assert usage.returncode == 2 and "-o/--output" in usage.stderr
+
+
+def test_rosbags_anyreader_reads_every_scene_topic(exported: tuple[Path, ExportSummary]) -> None:
+    from rosbags.highlevel import AnyReader
+
+    _, summary = exported
+    counts: dict[str, int] = defaultdict(int)
+    with AnyReader([summary.output], default_typestore=rosmsg.typestore()) as reader:
+        for conn, _, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+            counts[conn.topic] += 1
+    assert counts == index_mcap(summary.output).counts  # every message of every topic, scene ones included
+    assert all(counts[t] > 0 for t in summary.scene_messages)

@@ -1,0 +1,65 @@
+"""Foxglove's own readers decode every message of a run with its 3-D scene: @mcap/core reads the file and
+@foxglove/rosmsg2-serialization each message from the schema the file carries. Runs under node when
+FOLLOW_FOXGLOVE_NODE_MODULES names a folder holding those npm packages (`npm install @mcap/core @mcap/nodejs
+@mcap/support @foxglove/rosmsg @foxglove/rosmsg2-serialization`); skips otherwise."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from follow.formats.mcap_reader import index_mcap
+from tests.conftest import run_cli
+
+MODULES = os.environ.get("FOLLOW_FOXGLOVE_NODE_MODULES", "")
+
+CHECK = """
+import { McapIndexedReader } from "@mcap/core";
+import { FileHandleReadable } from "@mcap/nodejs";
+import { loadDecompressHandlers } from "@mcap/support";
+import { parse } from "@foxglove/rosmsg";
+import { MessageReader } from "@foxglove/rosmsg2-serialization";
+import { open } from "node:fs/promises";
+
+const handle = await open(process.argv[2], "r");
+const reader = await McapIndexedReader.Initialize({ readable: new FileHandleReadable(handle),
+                                                    decompressHandlers: await loadDecompressHandlers() });
+const decoders = new Map();
+for (const [id, ch] of reader.channelsById) {
+  const schema = reader.schemasById.get(ch.schemaId);
+  decoders.set(id, { topic: ch.topic,
+                     reader: new MessageReader(parse(new TextDecoder().decode(schema.data), { ros2: true })) });
+}
+const counts = {};
+let tcp = null, tf = null;
+for await (const m of reader.readMessages()) {
+  const { topic, reader: r } = decoders.get(m.channelId);
+  const msg = r.readMessage(m.data);
+  counts[topic] = (counts[topic] ?? 0) + 1;
+  if (topic === "/tf" && tf === null) tf = msg.transforms.map((t) => t.child_frame_id);
+  if (topic === "/follow/tcp_pose" && tcp === null) tcp = msg.header.frame_id;
+}
+console.log(JSON.stringify({ counts, tf, tcp }));
+await handle.close();
+"""
+
+
+@pytest.mark.skipif(not MODULES or shutil.which("node") is None,
+                    reason="set FOLLOW_FOXGLOVE_NODE_MODULES to a folder with Foxglove's npm readers (and have node)")
+def test_foxglove_readers_decode_every_message_of_a_scene_run(short_recording: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run.mcap"
+    run_cli("replay", str(short_recording), "--profile", "robust", "-o", str(run))
+    script = Path(MODULES) / "follow_check_run.mjs"  # beside node_modules, so node resolves the packages
+    script.write_text(CHECK)
+    try:
+        out = subprocess.run(["node", str(script), str(run)], capture_output=True, text=True, timeout=120, check=True)
+    finally:
+        script.unlink(missing_ok=True)
+    result = json.loads(out.stdout)
+    assert result["counts"] == index_mcap(run).counts  # every message of every topic decoded
+    assert result["tf"][0] == "shoulder_link" and result["tcp"] == "base"

@@ -370,7 +370,7 @@ class RunConfig:
                                "camera frame, target and goal spheres, a decimated point cloud")
     scene_tf_rate_hz: float = _f(50.0, 0.0, 1000.0, unit="Hz",
                                  doc="at most this many /tf a second (the joint states' stamps; 0: every joint state)")
-    scene_cloud_rate_hz: float = _f(2.0, 0.0, 30.0, unit="Hz",
+    scene_cloud_rate_hz: float = _f(1.0, 0.0, 30.0, unit="Hz",
                                     doc="point clouds of the frame (/follow/cloud) a second (0: none)")
     scene_cloud_stride: int = _f(8, 1, 64, unit="px", doc="the cloud keeps every n-th pixel of each row and column")
 

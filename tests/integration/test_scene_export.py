@@ -119,8 +119,8 @@ def test_a_replay_run_carries_its_scene_and_it_composes_to_the_tcp_pose(exported
         assert stamp in joints
         p = tcp[stamp]
         assert np.abs(_tool_in_base(by_topic[scene.TF_STATIC_TOPIC], tfm)[:3, 3] - [p.x, p.y, p.z]).max() < 1e-9
-    # the clouds at run.scene_cloud_rate_hz (2 Hz), every 8th pixel of a 512 × 424 frame at most
-    assert 2 * duration_s - 1 <= index.counts[scene.CLOUD_TOPIC] <= 2 * duration_s + 1
+    # the clouds at run.scene_cloud_rate_hz (1 Hz), every 8th pixel of a 512 × 424 frame at most
+    assert duration_s - 1 <= index.counts[scene.CLOUD_TOPIC] <= duration_s + 1
     # the export of such a run rebuilds the same scene
     exported_tf = [m for _, _, _, m in iter_messages(summary.output, {scene.TF_TOPIC})]
     assert [_stamp(m.transforms[0]) for m in exported_tf] == [_stamp(m.transforms[0]) for m in tfs]

@@ -200,8 +200,10 @@ def test_fault_stops_cleanly_with_one_line(tmp_path: Path, kind: str, message: s
         assert state["mode"] in ("halt", "stop")  # the controller itself brought the arm to rest
     # the run up to the fault is intact and readable
     index = index_mcap(run)
-    assert not index.truncated and index.counts[RUN_TCP_TOPIC] > 200 and index.counts["/follow/target"] >= 3
     meta = index.metadata["follow.summary"]
+    # the cycles before the fault are in the run (how many ran depends on how fast this machine started the session)
+    assert not index.truncated and index.counts["/follow/target"] >= 3
+    assert 20 < index.counts[RUN_TCP_TOPIC] <= int(meta["cycles"]), meta
     assert re.search(message, meta["error"]) and meta["stopped_by"].startswith("robot: ")
     assert float(meta["stop_latency_ms"]) < PROMPT_MS  # the stop followed the fault at once
     assert len(_messages(run, "/follow/joint_command")) == index.counts["/follow/joint_command"]

@@ -297,8 +297,11 @@ def test_control_loop_reports_a_protective_stop_with_its_class(fake: FakeUR) -> 
     result = loop.stop()
     assert result.reason == "error" and isinstance(result.error, SafetyError)
     assert "protective stop" in str(result.error)
-    assert result.stop_sent_t_s is not None and result.fault_t_s is not None
-    assert result.stop_sent_t_s - result.fault_t_s < 0.002
+    assert result.stop_sent_t_s is not None and result.fault_t_s is not None and result.stopped_t_s is not None
+    # the stop is the loop's next act after the fault: no cycle ran in between (how many microseconds that takes on
+    # a busy machine is measured by `python -m bench live`, "stop after ms")
+    assert result.fault_t_s <= result.stop_sent_t_s <= result.stopped_t_s
+    assert loop.drain().column("t_s")[-1] < result.fault_t_s
     with pytest.raises(SafetyError):
         result.raise_for_error()
 

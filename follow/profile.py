@@ -365,6 +365,10 @@ class RunConfig:
     target_loss_stop_s: float | None = _f(2.0, gt=0.0, hi=3600.0, unit="s",
                                           doc="live: no target for this long ends the session with a controlled "
                                               "stop (null: never)")
+    # live: the perception, capture and recording threads' CPU share beside other work on the host (Linux nice)
+    engine_nice: int = _f(-5, -20, 19, unit="nice",
+                          doc="live: nice of the session's perception, capture and recording threads (below 0 "
+                              "needs root or CAP_SYS_NICE; without it they keep the current nice, said in the log)")
     # the 3-D scene every run carries (follow/formats/scene.py; docs/scene.md)
     scene: bool = _f(True, doc="write the 3-D scene into the run: /robot_description (URDF), /tf_static, /tf, the "
                                "camera frame, target and goal spheres, a decimated point cloud")

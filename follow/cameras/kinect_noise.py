@@ -1,4 +1,4 @@
-"""A Kinect v2-like depth noise model applied to a clean depth image (pure: numpy only).
+"""A Kinect v2-like depth noise model applied to a clean depth image (pure: numpy and numba).
 
 Effects, in the order applied (all strengths multiplied by ``scale``; ``scale`` 0 leaves the image untouched):
 
@@ -14,7 +14,9 @@ Effects, in the order applied (all strengths multiplied by ``scale``; ``scale`` 
    2–4 adjacent pixels (both Poisson counts), anywhere in the image, with depth between ``min_range_m`` and the
    fingertip's depth and Euclidean distance below the fingertip's, so a plain nearest-point search lands on them.
 
-Randomness comes only from the generator passed in, so a frame is reproducible from its seed alone.
+Randomness comes only from the generator passed in, so a frame is reproducible from its seed alone. The per-pixel
+work is in numba kernels (≈ 4× less CPU than whole-array numpy: the live synthetic camera renders 30 frames a second
+beside the control loop); `tests/unit/test_kinect_noise_kernel.py` checks they give the numpy form's bits.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from follow.frames import Float32Array
@@ -57,29 +60,95 @@ class NoiseStats:
     speckle_px: int
 
 
-def _edges(depth_m: Float32Array, jump_m: float) -> tuple[NDArray[np.bool_], Float32Array, Float32Array]:
-    """Pixels whose 4-neighbourhood (with itself) spans more than ``jump_m``; also that neighbourhood's min and max."""
-    lo = depth_m.copy()
-    hi = depth_m.copy()
-    for dst, src in (((slice(1, None), slice(None)), (slice(None, -1), slice(None))),
-                     ((slice(None, -1), slice(None)), (slice(1, None), slice(None))),
-                     ((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
-                     ((slice(None), slice(None, -1)), (slice(None), slice(1, None)))):
-        np.minimum(lo[dst], depth_m[src], out=lo[dst])
-        np.maximum(hi[dst], depth_m[src], out=hi[dst])
-    return (hi - lo) > jump_m, lo, hi
+@njit(cache=True, nogil=True)
+def _finite_or_zero(depth_m: Float32Array) -> Float32Array:
+    """Copy of ``depth_m`` (m) with 0 wherever it is not finite (no surface)."""
+    out = np.empty(depth_m.shape, dtype=np.float32)
+    h, w = depth_m.shape
+    for v in range(h):
+        for u in range(w):
+            d = depth_m[v, u]
+            out[v, u] = d if np.isfinite(d) else np.float32(0.0)
+    return out
 
 
-def _standard_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> Float32Array:
-    """Standard normal float32 samples by the Box–Muller transform (≈ 3× faster than the ziggurat for float32)."""
-    n = int(np.prod(shape))
-    half = (n + 1) // 2
-    radius = np.sqrt(np.float32(-2.0) * np.log1p(-rng.random(half, dtype=np.float32)))
+@njit(cache=True, nogil=True)
+def _edges(depth_m: Float32Array, jump_m: np.float32) -> tuple[NDArray[np.bool_], Float32Array, Float32Array]:
+    """Valid pixels (depth > 0) whose 4-neighbourhood (with itself) spans more than ``jump_m`` (m, float32, compared
+    in float32); also that neighbourhood's min and max (m). Min and max are exact, so this equals the whole-array
+    numpy form bit for bit."""
+    h, w = depth_m.shape
+    lo = np.empty((h, w), dtype=np.float32)
+    hi = np.empty((h, w), dtype=np.float32)
+    edge = np.empty((h, w), dtype=np.bool_)
+    for v in range(h):
+        for u in range(w):
+            d = depth_m[v, u]
+            a = d
+            b = d
+            if v > 0:
+                n = depth_m[v - 1, u]
+                a = min(a, n)
+                b = max(b, n)
+            if v + 1 < h:
+                n = depth_m[v + 1, u]
+                a = min(a, n)
+                b = max(b, n)
+            if u > 0:
+                n = depth_m[v, u - 1]
+                a = min(a, n)
+                b = max(b, n)
+            if u + 1 < w:
+                n = depth_m[v, u + 1]
+                a = min(a, n)
+                b = max(b, n)
+            lo[v, u] = a
+            hi[v, u] = b
+            edge[v, u] = (b - a) > jump_m and d > np.float32(0.0)
+    return edge, lo, hi
+
+
+@njit(cache=True, nogil=True)
+def _box_muller_radius(u: Float32Array) -> Float32Array:
+    """Box–Muller radii ``sqrt(−2 ln(1 − u))`` in float32 for uniform ``u`` in [0, 1) (libm's log1pf, as numpy's)."""
+    out = np.empty(u.size, dtype=np.float32)
+    for i in range(u.size):
+        out[i] = np.sqrt(np.float32(-2.0) * np.log1p(-u[i]))
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _add_axial_noise(z: Float32Array, radius: Float32Array, cos_a: Float32Array, sin_a: Float32Array,
+                     sigma_base_m: np.float32, sigma_per_m: np.float32) -> None:
+    """``z += (σ₀ + σ₁ z) · n`` in place (float32, m), with the standard normals ``n`` = radius·cos for the first
+    half of the pixels (row-major) and radius·sin for the second half."""
+    flat = z.reshape(-1)
+    half = radius.size
+    for i in range(flat.size):
+        normal = radius[i] * cos_a[i] if i < half else radius[i - half] * sin_a[i - half]
+        flat[i] = flat[i] + (sigma_base_m + sigma_per_m * flat[i]) * normal
+
+
+@njit(cache=True, nogil=True)
+def _zero_outside(z: Float32Array, min_m: np.float32, max_m: np.float32) -> None:
+    """Set to 0 (invalid), in place, every depth (m) below ``min_m`` or above ``max_m`` (float32 comparisons)."""
+    flat = z.reshape(-1)
+    for i in range(flat.size):
+        if flat[i] < min_m or flat[i] > max_m:
+            flat[i] = np.float32(0.0)
+
+
+def _add_gaussian_noise(z: Float32Array, rng: np.random.Generator, sigma_base_m: float, sigma_per_m: float) -> None:
+    """Add axial Gaussian noise σ(z) = ``sigma_base_m`` + ``sigma_per_m`` · z (m) to ``z`` in place.
+
+    The standard normals come from the Box–Muller transform of float32 uniforms (≈ 3× faster than numpy's ziggurat
+    for float32): the radii are drawn first, then the angles. cos and sin stay numpy's (its SIMD float32 kernels
+    round differently from libm's), so the samples are the same bits as the plain numpy form.
+    """
+    half = (z.size + 1) // 2
+    radius = _box_muller_radius(rng.random(half, dtype=np.float32))
     angle = np.float32(2.0 * np.pi) * rng.random(half, dtype=np.float32)
-    out = np.empty(2 * half, dtype=np.float32)
-    np.multiply(radius, np.cos(angle), out=out[:half])
-    np.multiply(radius, np.sin(angle), out=out[half:])
-    return out[:n].reshape(shape)
+    _add_axial_noise(z, radius, np.cos(angle), np.sin(angle), np.float32(sigma_base_m), np.float32(sigma_per_m))
 
 
 def _speckles(depth_m: Float32Array, sx: Float32Array, sy: Float32Array, tip: NDArray[np.float64],
@@ -129,13 +198,11 @@ def apply_kinect_noise(depth_m: Float32Array, sx: Float32Array, sy: Float32Array
     """
     m = model or KinectNoise()
     tip = np.asarray(tip_m, dtype=np.float64).reshape(3)
-    z = np.where(np.isfinite(depth_m), depth_m, np.float32(0.0)).astype(np.float32)
+    z = _finite_or_zero(np.ascontiguousarray(depth_m, dtype=np.float32))
     flying = dropped = speckled = 0
     if scale > 0:
-        edge, lo, hi = _edges(z, m.edge_jump_m)
-        edge &= z > 0
-        noise = _standard_normal(rng, z.shape)
-        z += (np.float32(m.sigma_base_m * scale) + np.float32(m.sigma_per_m * scale) * z) * noise
+        edge, lo, hi = _edges(z, np.float32(m.edge_jump_m))
+        _add_gaussian_noise(z, rng, m.sigma_base_m * scale, m.sigma_per_m * scale)
 
         edge_idx = np.flatnonzero(edge)
         pick = rng.random(edge_idx.size)
@@ -155,5 +222,5 @@ def apply_kinect_noise(depth_m: Float32Array, sx: Float32Array, sy: Float32Array
         n_single = int(rng.poisson(m.speckles_per_frame * scale))
         n_clusters = int(rng.poisson(m.clusters_per_frame * scale))
         speckled = _speckles(z, sx, sy, tip, rng, n_single, n_clusters, m)
-    z[(z < m.min_range_m) | (z > m.max_range_m)] = 0.0
+    _zero_outside(z, np.float32(m.min_range_m), np.float32(m.max_range_m))
     return z, NoiseStats(flying, dropped, speckled)

@@ -9,6 +9,9 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from follow import __version__
 from follow.errors import ConfigError, RecordingError
 from follow.formats import rosmsg
@@ -95,6 +98,16 @@ class McapRecorder:
         with self._guard():
             self._writer.add_message(self._channel(topic, typename), ns, data)
         self.message_count += 1
+
+    def write_cdr_rows(self, topic: str, typename: str, rows: NDArray[np.uint8], stamps_s: FloatArray) -> None:
+        """Write n messages already serialised to CDR, one per row of ``rows`` (n, size), logged at ``stamps_s`` (n,)
+        seconds: the same file as n :meth:`write_cdr` calls, in one step."""
+        if self._failed or rows.shape[0] == 0:
+            return
+        ns = np.maximum(0, np.rint(np.asarray(stamps_s, dtype=np.float64) * 1e9)).astype(np.int64)
+        with self._guard():
+            self._writer.add_messages(self._channel(topic, typename), ns, rows)
+        self.message_count += rows.shape[0]
 
     def write_depth(self, frame: DepthFrame, depth_topic: str, info_topic: str, depth_format: str = "raw") -> None:
         """Write a depth frame and its camera info at the frame's stamp.

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, BinaryIO
 
+import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
@@ -28,6 +29,7 @@ from mcap.records import (
     Statistics,
     SummaryOffset,
 )
+from numpy.typing import NDArray
 
 from follow.errors import ConfigError
 from follow.formats.topics import DEPTH_FORMATS, MCAP_MAGIC
@@ -73,6 +75,11 @@ class _ChunkTask:
 class _MetadataTask:
     name: str
     data: dict[str, str]
+
+
+# a Message record's fixed part: opcode, record length, channel id, sequence, log time, publish time (31 bytes, packed)
+_MESSAGE_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel_id", "<u2"), ("sequence", "<u4"),
+                            ("log_time", "<u8"), ("publish_time", "<u8")])
 
 
 class ChunkedWriter:
@@ -164,6 +171,44 @@ class ChunkedWriter:
             self._message_count += 1
             self._start_ns = log_ns if self._start_ns is None else min(self._start_ns, log_ns)
             self._end_ns = max(self._end_ns, log_ns)
+            due = self._chunk.count >= self._chunk_size or now - self._chunk_opened_s >= self._flush_interval_s
+        if due:
+            self.flush()
+
+    def add_messages(self, channel_id: int, log_ns: NDArray[np.int64], payloads: NDArray[np.uint8]) -> None:
+        """Append ``n`` messages of one channel at once: ``log_ns`` (n,) log times (ns), ``payloads`` (n, size) their
+        bytes, one row each (messages of equal size: a run's poses and joint states). The records are built in one
+        array and copied into the chunk under one lock — the same bytes as ``n`` :meth:`add_message` calls, at a
+        small part of their cost (a live run logs three messages every 2 ms control cycle)."""
+        n, size = payloads.shape
+        if n == 0:
+            return
+        self._raise_if_failed()
+        times = np.ascontiguousarray(log_ns, dtype=np.uint64).reshape(n)
+        header = np.zeros(n, dtype=_MESSAGE_HEADER)
+        header["opcode"] = Opcode.MESSAGE
+        header["length"] = 22 + size
+        header["channel_id"] = channel_id
+        header["log_time"] = times
+        header["publish_time"] = times
+        records = np.empty((n, _MESSAGE_HEADER.itemsize + size), dtype=np.uint8)
+        records[:, :_MESSAGE_HEADER.itemsize] = header.view(np.uint8).reshape(n, _MESSAGE_HEADER.itemsize)
+        records[:, _MESSAGE_HEADER.itemsize:] = payloads
+        first_ns, last_ns = int(times.min()), int(times.max())
+        now = time.monotonic()
+        with self._lock:
+            if self._chunk_opened_s is None:
+                self._chunk_opened_s = now
+                self._chunk_start_ns = self._chunk_end_ns = first_ns
+            self._chunk_start_ns = min(self._chunk_start_ns, first_ns)
+            self._chunk_end_ns = max(self._chunk_end_ns, last_ns)
+            offsets = self._chunk.count + records.shape[1] * np.arange(n)
+            self._chunk_index.setdefault(channel_id, []).extend(zip(times.tolist(), offsets.tolist(), strict=True))
+            self._chunk.write(records.tobytes())
+            self._counts[channel_id] += n
+            self._message_count += n
+            self._start_ns = first_ns if self._start_ns is None else min(self._start_ns, first_ns)
+            self._end_ns = max(self._end_ns, last_ns)
             due = self._chunk.count >= self._chunk_size or now - self._chunk_opened_s >= self._flush_interval_s
         if due:
             self.flush()

@@ -245,6 +245,64 @@ def joint_state_cdr(stamp_s: float, q_rad: FloatArray, qd_rad_s: FloatArray | No
     return bytes(buf)
 
 
+def _stamp_fields(stamps_s: FloatArray) -> NDArray[np.uint8]:
+    """builtin_interfaces/Time (int32 sec, uint32 nanosec) of each stamp (s), as :func:`_cdr_header` rounds it: (n, 8)
+    bytes."""
+    ns = np.rint(np.asarray(stamps_s, dtype=np.float64) * 1e9).astype(np.int64)
+    time = np.empty(ns.size, dtype=[("sec", "<i4"), ("nanosec", "<u4")])
+    time["sec"] = ns // 1_000_000_000
+    time["nanosec"] = ns % 1_000_000_000
+    return time.view(np.uint8).reshape(ns.size, 8)
+
+
+def _rows_from_template(template: bytes, n: int, stamps_s: FloatArray) -> NDArray[np.uint8]:
+    rows = np.empty((n, len(template)), dtype=np.uint8)
+    rows[:] = np.frombuffer(template, dtype=np.uint8)
+    rows[:, 4:12] = _stamp_fields(stamps_s)
+    return rows
+
+
+def _doubles_at(rows: NDArray[np.uint8], offset: int, values: FloatArray) -> None:
+    v = np.ascontiguousarray(values, dtype="<f8")
+    rows[:, offset:offset + 8 * v.shape[1]] = v.view(np.uint8).reshape(rows.shape[0], 8 * v.shape[1])
+
+
+def pose_cdr_rows(stamps_s: FloatArray, xyz_m: FloatArray, quat_xyzw: FloatArray, frame_id: str) -> NDArray[np.uint8]:
+    """n geometry_msgs/PoseStamped at once, as CDR: (n, size) bytes, row i byte-identical to :func:`pose_cdr` of
+    stamp i, position i (m) and the unit quaternion i (x, y, z, w; give it as :func:`follow.geometry.matrix_to_quat`
+    does, w ≥ 0, for the same bytes)."""
+    xyz = np.asarray(xyz_m, dtype=np.float64).reshape(-1, 3)
+    template = pose_cdr(0.0, np.eye(4), frame_id)
+    rows = _rows_from_template(template, xyz.shape[0], stamps_s)
+    _doubles_at(rows, len(template) - 56, np.hstack((xyz, np.asarray(quat_xyzw, dtype=np.float64).reshape(-1, 4))))
+    return rows
+
+
+@functools.cache
+def _joint_state_layout(names: tuple[str, ...], with_velocity: bool) -> tuple[bytes, int, int]:
+    """A JointState template of len(names) joints and where its position and velocity doubles start (bytes)."""
+    k = len(names)
+    marker_q = np.arange(1.0, k + 1.0) * np.pi
+    marker_qd = -marker_q
+    template = joint_state_cdr(0.0, marker_q, marker_qd if with_velocity else None, names)
+    at_q = template.find(marker_q.astype("<f8").tobytes())
+    at_qd = template.find(marker_qd.astype("<f8").tobytes()) if with_velocity else -1
+    return template, at_q, at_qd
+
+
+def joint_state_cdr_rows(stamps_s: FloatArray, q_rad: FloatArray, qd_rad_s: FloatArray | None = None,
+                         names: tuple[str, ...] = UR_JOINT_NAMES) -> NDArray[np.uint8]:
+    """n sensor_msgs/JointState at once, as CDR: (n, size) bytes, row i byte-identical to :func:`joint_state_cdr`
+    of stamp i, joints i (rad) and, when given, velocities i (rad/s)."""
+    q = np.asarray(q_rad, dtype=np.float64).reshape(-1, len(names))
+    template, at_q, at_qd = _joint_state_layout(tuple(names), qd_rad_s is not None)
+    rows = _rows_from_template(template, q.shape[0], stamps_s)
+    _doubles_at(rows, at_q, q)
+    if qd_rad_s is not None:
+        _doubles_at(rows, at_qd, np.asarray(qd_rad_s, dtype=np.float64).reshape(-1, len(names)))
+    return rows
+
+
 def point_msg(stamp_s: float, p_m: FloatArray, frame_id: str) -> Any:
     """geometry_msgs/PointStamped (metres)."""
     t = typestore().types

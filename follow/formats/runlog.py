@@ -99,6 +99,26 @@ class RunLog:
         if self.scene is not None:
             self.scene.joint_state(stamp_s, q_rad)
 
+    def cycles(self, stamps_s: FloatArray, tcp_xyz_m: FloatArray, tcp_quat_xyzw: FloatArray, q_rad: FloatArray,
+               qd_rad_s: FloatArray, q_command_rad: FloatArray) -> None:
+        """n control cycles at once (a live run's loop log): stamps (n,) s, the TCP positions (n, 3) m and unit
+        quaternions (n, 4) x, y, z, w (w ≥ 0 as :func:`follow.geometry.matrix_to_quat` gives them), the joints,
+        joint velocities and commands (n, 6) rad, rad/s, rad. The same messages as n :meth:`cycle` calls
+        (``tests/unit/test_runlog_batch.py``), written in one step per topic."""
+        stamps = np.asarray(stamps_s, dtype=np.float64).reshape(-1)
+        if stamps.size == 0:
+            return
+        self.recorder.write_cdr_rows(TCP_TOPIC, rosmsg.POSE_STAMPED,
+                                     rosmsg.pose_cdr_rows(stamps, tcp_xyz_m, tcp_quat_xyzw, BASE_FRAME), stamps)
+        self.recorder.write_cdr_rows(JOINTS_TOPIC, rosmsg.JOINT_STATE,
+                                     rosmsg.joint_state_cdr_rows(stamps, q_rad, qd_rad_s), stamps)
+        self.recorder.write_cdr_rows(COMMAND_TOPIC, rosmsg.JOINT_STATE,
+                                     rosmsg.joint_state_cdr_rows(stamps, q_command_rad), stamps)
+        if self.scene is not None:
+            q = np.asarray(q_rad, dtype=np.float64).reshape(-1, 6)
+            for stamp_s, q_i in zip(stamps.tolist(), q, strict=True):
+                self.scene.joint_state(stamp_s, q_i)
+
     def frame(self, stamp_s: float, detection: Detection, goal: GoalUpdate, stage_ms: dict[str, float],
               arm_delay_s: float | None = None, depth: DepthFrame | None = None) -> None:
         """Everything one processed frame produced, stamped ``stamp_s`` (the frame's stamp, s) — the one way a replay

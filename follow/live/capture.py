@@ -1,5 +1,6 @@
 """The capture side of a live session: a capture thread hands the newest frame to the engine through a one-frame
-slot (:class:`LatestFrame`); the synthetic camera is paced as a device (:class:`SyntheticClock`).
+slot (:class:`LatestFrame`); the synthetic camera is a device of its own
+(:class:`follow.live.synthetic_device.SyntheticDevice`).
 """
 
 from __future__ import annotations
@@ -10,7 +11,6 @@ from collections.abc import Callable, Iterator
 from typing import NamedTuple, Protocol
 
 from follow.frames import DepthFrame
-from follow.profile import CameraConfig
 
 
 class Captured(NamedTuple):
@@ -69,44 +69,13 @@ class LatestFrame:
             return item
 
 
-class SyntheticClock:
-    """The synthetic camera as a live device: frame k is rendered when it is due (``k / fps_hz`` s after the start),
-    and when rendering fell behind, the frames whose time has passed are skipped (counted in ``dropped``) — the
-    stream stays in step with the wall clock however slow the machine, as a real camera's does."""
-
-    def __init__(self, config: CameraConfig) -> None:
-        self.config = config
-        self.dropped = 0
-
-    def frames(self, first_index: int, stop: threading.Event) -> Iterator[DepthFrame]:
-        """Frames ``first_index`` … the scenario's last, paced in wall time from now."""
-        from follow.cameras.synthetic import frame_count, render_frame
-
-        period_s = 1.0 / self.config.fps_hz
-        n = frame_count(self.config)
-        origin = time.perf_counter() - first_index * period_s
-        k = first_index
-        while k < n and not stop.is_set():
-            due_k = int((time.perf_counter() - origin) / period_s)
-            if due_k > k:  # late: the frames in between are gone, as on a device
-                self.dropped += min(due_k, n) - k
-                k = due_k
-                if k >= n:
-                    return
-            wait_s = origin + k * period_s - time.perf_counter()
-            if wait_s > 0:
-                time.sleep(wait_s)
-            yield render_frame(self.config, k * period_s)
-            k += 1
-
-
 def capture_frames(frames: Iterator[DepthFrame], slot: LatestFrame, stop: threading.Event,
-                   pacer: Admission | SyntheticClock | None, keep: Callable[[DepthFrame], None] | None = None) -> None:
+                   pacer: Admission | None, keep: Callable[[DepthFrame], None] | None = None) -> None:
     """The capture thread: frames into the slot, paced at their stamps by ``pacer`` for a recording (a
-    :class:`follow.sessions.record.RealtimePacer`; devices and the synthetic clock deliver at their own rate); each frame
+    :class:`follow.sessions.record.RealtimePacer`; devices, the synthetic one too, deliver at their own rate); each frame
     handed to the engine then goes to ``keep`` (the run file's depth topics) — a failure there ends the stream."""
     error: BaseException | None = None
-    admit = getattr(pacer, "admit", None)  # the synthetic clock paces its own frames
+    admit = pacer.admit if pacer is not None else None
     try:
         for frame in frames:
             if stop.is_set():

@@ -4,6 +4,7 @@ Everything here asks the OS for something and accepts a refusal: each function r
 log) and never raises, so the control loop runs — less punctually — without root or on another OS.
 
 * :func:`set_realtime_priority` / :func:`set_normal_priority`: SCHED_FIFO for the calling thread (fallback nice −10).
+* :func:`set_thread_nice` / :func:`restore_thread_nice`: the live session's own threads at a negative nice.
 * :func:`relax_helper_threads` / :func:`restore_helper_threads`: the process' other threads (the robot client's I/O
   threads) at normal scheduling, nice −10 and the default timer slack, so that their 10 kHz socket polling costs
   about half the CPU it costs at SCHED_FIFO while they stay ahead of the engine's normal threads.
@@ -51,6 +52,32 @@ def set_realtime_priority(priority: int | None) -> str:
         return "nice -10"
     except OSError:
         return "normal"
+
+
+def set_thread_nice(nice: int) -> tuple[int | None, str]:
+    """Set the calling thread's nice (Linux: per thread; threads it starts afterwards inherit it).
+
+    The live session gives its perception, capture and recording threads a negative nice, so that they keep the
+    camera's rate beside other busy work on the host (a nice −5 thread gets ≈ 3× the CPU share of a nice 0 one
+    when they compete). Returns the previous nice (None when it could not be read) and what was obtained, for the
+    log ("nice -5", or "nice 0 (nice -5 refused: ...)"); never raises.
+    """
+    try:
+        previous: int | None = os.getpriority(os.PRIO_PROCESS, 0)
+    except (OSError, AttributeError):
+        return None, "nice unchanged (not supported here)"
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+        return previous, f"nice {nice}"
+    except OSError as exc:
+        return previous, f"nice {previous} (nice {nice} refused: {exc.strerror}; needs root or CAP_SYS_NICE)"
+
+
+def restore_thread_nice(previous: int | None) -> None:
+    """Give the calling thread back the nice :func:`set_thread_nice` returned (never raises)."""
+    if previous is not None:
+        with contextlib.suppress(OSError, AttributeError):
+            os.setpriority(os.PRIO_PROCESS, 0, previous)
 
 
 def set_normal_priority() -> None:

@@ -47,10 +47,11 @@ from follow.cameras import recorded_type
 from follow.errors import ConfigError, DeviceError, FollowError
 from follow.frames import DepthFrame, FloatArray
 from follow.geometry import quat_to_matrix
-from follow.live.capture import LatestFrame, SyntheticClock, capture_frames
+from follow.live.capture import LatestFrame, capture_frames
 from follow.live.control import COL, ControlLoop, LoopLog, LoopResult
 from follow.live.loop import loop_spec
-from follow.live.realtime import DEFAULT_SWITCH_INTERVAL_S
+from follow.live.realtime import DEFAULT_SWITCH_INTERVAL_S, restore_thread_nice, set_thread_nice
+from follow.live.synthetic_device import SyntheticDevice
 from follow.profile import CameraConfig, Profile, RobotConfig
 from follow.robots.base import SKIP_START_CYCLES
 from follow.sessions.engine import EngineCore, FrameResult, SessionSummary, stage_statistics
@@ -110,7 +111,8 @@ class LiveSummary(SessionSummary):
     from the engine's stop request, to the stop command. ``loop_cpu_share`` is the cores the control loop kept busy
     on average (its whole process, robot client threads included, in process mode; the loop thread in thread
     mode); ``engine_cpu_share`` the same for this process (capture, perception, run logging; and the loop thread in
-    thread mode).
+    thread mode); ``camera_cpu_share`` the synthetic camera's render process (0 for other cameras: their drivers'
+    cost is not measured). ``engine_priority`` is what the OS granted this process' session threads (``run.engine_nice``).
     """
 
     robot: str = ""
@@ -125,6 +127,8 @@ class LiveSummary(SessionSummary):
     stop_latency_ms: float | None = None
     loop_cpu_share: float = 0.0
     engine_cpu_share: float = 0.0
+    camera_cpu_share: float = 0.0
+    engine_priority: str = ""
     interrupted: bool = False
     error: str = ""
 
@@ -137,6 +141,7 @@ class LiveSummary(SessionSummary):
                                                                    "p99": self.period_p99_ms, "max": self.period_max_ms},
                     "jitter_p99_ms": self.jitter_p99_ms, "stop_latency_ms": self.stop_latency_ms,
                     "loop_cpu_share": self.loop_cpu_share, "engine_cpu_share": self.engine_cpu_share,
+                    "camera_cpu_share": self.camera_cpu_share, "engine_priority": self.engine_priority,
                     "interrupted": self.interrupted, "error": self.error})
         return out
 
@@ -224,7 +229,7 @@ class _Session:
         self.first_row_t_s: float | None = None
         self.last_row_t_s = 0.0
         self.last_target_host_s = 0.0
-        self.pacer: SyntheticClock | RealtimePacer | None = None
+        self.pacer: SyntheticDevice | RealtimePacer | None = None
         self.start_q_rad = np.zeros(6)  # the joints the control loop started from (its LoopReady), rad
         self.cpu_start: tuple[float, float] | None = None  # (process CPU s, host monotonic s) when the loop started
         self.arm_delay_s = math.nan  # the loop envelope's command → motion delay (s), from the newest row
@@ -271,18 +276,23 @@ class _Session:
             return
         rows = rows[rows[:, COL["t_s"]] >= self.first_capture_s]  # earlier ones are summed up by the start state
         picked = rows if self.profile.run.log_every_cycle else rows[-1:]
-        q0 = COL["q_actual_rad_0"]
-        qc = COL["q_command_rad_0"]
-        for row in picked:
-            q = row[q0:q0 + 6]
-            qd = np.zeros(6)
-            prev = self.prev_row
-            if prev is not None:
-                dt = row[COL["robot_t_s"]] - prev[COL["robot_t_s"]]
-                if dt > 0:
-                    qd = (q - prev[q0:q0 + 6]) / dt
-            self.run.cycle(self._stamp(float(row[COL["t_s"]])), row_pose(row), q, qd, row[qc:qc + 6])
-            self.prev_row = row
+        if picked.shape[0] == 0:
+            return
+        q0, qc, tq = COL["q_actual_rad_0"], COL["q_command_rad_0"], COL["tcp_qx"]
+        q = picked[:, q0:q0 + 6]
+        # each row's joint velocity from the row before it (the controller's clock); 0 for the first row of the run
+        before = np.vstack((picked[:1] if self.prev_row is None else self.prev_row[None, :], picked[:-1]))
+        dt = picked[:, COL["robot_t_s"]] - before[:, COL["robot_t_s"]]
+        moving = dt > 0
+        if self.prev_row is None:
+            moving[0] = False
+        qd = np.zeros_like(q)
+        qd[moving] = (q[moving] - before[moving, q0:q0 + 6]) / dt[moving, None]
+        quat = picked[:, tq:tq + 4].copy()
+        quat[quat[:, 3] < 0] *= -1.0  # the same rotation with w ≥ 0, as the run's other poses
+        self.run.cycles(picked[:, COL["t_s"]] + (self.offset_s or 0.0), picked[:, COL["tcp_x_m"]:COL["tcp_x_m"] + 3],
+                        quat, q, qd, picked[:, qc:qc + 6])
+        self.prev_row = picked[-1].copy()
 
     def log_events(self, loop: ControlLoop) -> None:
         # the envelope reports a kind on the cycle it begins and the loop forwards those: count and log each one
@@ -331,6 +341,15 @@ class _Session:
             self.run.depth(frame, cam.depth_topic_name, cam.info_topic_name)
 
     def run_session(self) -> LiveSummary:
+        """The session at ``run.engine_nice``: the threads it starts (capture, the recorder's writer) inherit it."""
+        previous_nice, self.summary.engine_priority = set_thread_nice(self.profile.run.engine_nice)
+        log.info("session threads: %s", self.summary.engine_priority)
+        try:
+            return self._run_session()
+        finally:
+            restore_thread_nice(previous_nice)
+
+    def _run_session(self) -> LiveSummary:
         from follow.cameras import open_camera
         from follow.formats.preflight import check_writable
 
@@ -338,6 +357,7 @@ class _Session:
         if self.output is not None:
             check_writable(self.output, self.force)
         camera = open_camera(profile.camera)
+        device: SyntheticDevice | None = None
         stop_capture = threading.Event()
         slot = LatestFrame()
         capture: threading.Thread | None = None
@@ -348,6 +368,10 @@ class _Session:
         error: BaseException | None = None
         with _Interrupt() as interrupt:
             try:
+                # the synthetic camera's live frames come from a render process of its own, as a device's would; it
+                # starts now, so that it is warm when the loop is
+                if profile.camera.type == "synthetic":
+                    device = SyntheticDevice(profile.camera)
                 frames = iter(camera.frames())
                 first = next(frames, None)
                 if first is None:
@@ -366,6 +390,8 @@ class _Session:
                                       depth_format=profile.camera.depth_format if self.record_depth else None)
                     if self.record_depth:
                         self.keep_frame(first)
+                if device is not None:  # warm before the robot is driven: no start-up in the session's time
+                    device.wait_ready()
                 spec = loop_spec(profile, self.move_to_start)
                 loop = ControlLoop(spec, mode="process" if self.loop_mode == "process" else "thread")
                 ready = loop.start()
@@ -377,15 +403,16 @@ class _Session:
                 live_profile = profile.replace(robot=dataclasses.replace(profile.robot, control_period_s=period_s))
                 core = EngineCore(live_profile, camera.info, q0, first.stamp_s)
                 self.log_rows(loop.drain())
-                if profile.camera.type == "synthetic":  # rendered at the time it is due, as a device would
-                    self.pacer = SyntheticClock(profile.camera)
-                    frames = self.pacer.frames(first.index + 1, stop_capture)
+                admission: RealtimePacer | None = None
+                if device is not None:  # rendered at the time it is due, as a device would
+                    self.pacer = device
+                    frames = device.frames(first.index + 1, stop_capture)
                 elif profile.camera.type in ("mcap", "bag"):  # recordings play at their own clock
                     from follow.sessions.record import RealtimePacer
 
-                    self.pacer = RealtimePacer(1.0 / profile.camera.fps_hz)
+                    self.pacer = admission = RealtimePacer(1.0 / profile.camera.fps_hz)
                 keep = self.keep_frame if self.run is not None and self.record_depth else None
-                capture = threading.Thread(target=capture_frames, args=(frames, slot, stop_capture, self.pacer, keep),
+                capture = threading.Thread(target=capture_frames, args=(frames, slot, stop_capture, admission, keep),
                                            name="follow-capture", daemon=True)
                 capture.start()
                 t0 = time.monotonic()
@@ -440,10 +467,12 @@ class _Session:
                 raise
             finally:
                 stop_request_t = time.monotonic()
+                stop_capture.set()  # an Event: the robot's stop below is not delayed
                 if loop is not None:
                     result = _stop_loop(loop)
-                stop_capture.set()
                 camera.close()
+                if device is not None:
+                    device.close()
                 if loop is not None:
                     self.log_rows(loop.drain())
                     self.log_events(loop)
@@ -495,6 +524,8 @@ class _Session:
         if self.cpu_start is not None:
             cpu0, host0 = self.cpu_start
             s.engine_cpu_share = (time.process_time() - cpu0) / max(1e-9, time.monotonic() - host0)
+        if isinstance(self.pacer, SyntheticDevice):
+            s.camera_cpu_share = self.pacer.cpu_share
         s.dropped_frames = (slot.overwritten + (self.pacer.dropped if self.pacer is not None else 0)
                             + self.camera_dropped)
         s.stage_stats = stage_statistics(self.samples)

@@ -7,7 +7,8 @@ missed and late cycles, the camera rate, perception and capture → goal latency
 the session ended (a requested stop) or after a protective stop injected into the fake controller (a fault), and
 the CPU time the hypervisor stole from this VM meanwhile (late cycles on a shared VM coincide with it), and each
 process's CPU share (cores kept busy on average): the control loop's process (the robot client's threads included),
-this process (capture, perception, run logging) and the fake controller — with the frames perception kept out of
+this process (capture, perception, run logging), the synthetic camera's render process and the fake controller —
+with the frames perception kept out of
 those the camera delivered (the loop must leave perception the camera's rate on 2 cores; target: the loop ≤ 0.3 of a
 core at 500 Hz).
 
@@ -178,7 +179,7 @@ def main(argv: list[str] | None = None) -> None:
     table = Table(title=f"`follow follow` (robust, synthetic camera 30 Hz) — control loop at 500 Hz, {seconds:g} s "
                         f"per case, {os.cpu_count()} CPUs")
     for col in ("case", "cycles", "median ms", "p99 ms", "max ms", "p99 |jitter| ms", "missed", "late > 1.5×",
-                "fps", "frames kept", "CPU loop / engine / fake", "perception ms (p99)", "capture→goal ms (p99)",
+                "fps", "frames kept", "CPU loop / engine / camera / fake", "perception ms (p99)", "capture→goal ms (p99)",
                 "stop after ms", "VM steal ms",
                 "floor: cyclictest late > 2 ms (max ms)"):
         table.add_column(col, justify="left" if col == "case" else "right")
@@ -189,7 +190,7 @@ def main(argv: list[str] | None = None) -> None:
         table.add_row(r.case.name, str(s.cycles), f"{s.period_median_ms:.3f}", f"{s.period_p99_ms:.3f}",
                       f"{s.period_max_ms:.3f}", f"{s.jitter_p99_ms:.3f}", str(s.missed_cycles), str(s.late_cycles),
                       f"{s.camera_fps_hz:.1f}", f"{s.frames}/{s.frames + s.dropped_frames}",
-                      f"{s.loop_cpu_share:.2f} / {s.engine_cpu_share:.2f} / "
+                      f"{s.loop_cpu_share:.2f} / {s.engine_cpu_share:.2f} / {s.camera_cpu_share:.2f} / "
                       + (f"{r.fake_cpu_share:.2f}" if r.fake_cpu_share is not None else "—"),
                       f"{perception.p99_ms:.2f}" if perception else "—",
                       f"{latency.p99_ms:.2f}" if latency else "—",
@@ -207,7 +208,7 @@ def main(argv: list[str] | None = None) -> None:
         console.print(f"{r.case.name}: {r.ended}; {s.cycles} cycles, p99 period {s.period_p99_ms:.3f} ms, max "
                       f"{s.period_max_ms:.2f} ms, p99 |jitter| {s.jitter_p99_ms:.3f} ms, missed {s.missed_cycles}, "
                       f"late {s.late_cycles}, stop after {s.stop_latency_ms or 0.0:.3f} ms; CPU loop "
-                      f"{s.loop_cpu_share:.2f} / engine {s.engine_cpu_share:.2f} / fake "
+                      f"{s.loop_cpu_share:.2f} / engine {s.engine_cpu_share:.2f} / camera {s.camera_cpu_share:.2f} / fake "
                       + (f"{r.fake_cpu_share:.2f}" if r.fake_cpu_share is not None else "—")
                       + f" of a core; frames kept {s.frames}/{s.frames + s.dropped_frames}; floor (cyclictest late > one "
                       f"period, max ms): {_floor_text(r.floor)}", soft_wrap=True)

@@ -53,6 +53,7 @@ class McapRecorder:
                                       flush_interval_s=flush_interval_s,
                                       compression="" if compression == "none" else compression)
         self._channels: dict[str, int] = {}
+        self._channel_metadata: dict[str, dict[str, str]] = {}
         self._schemas: dict[str, int] = {}
         self._closed = False
         self._failed = False
@@ -80,9 +81,16 @@ class McapRecorder:
             if sid is None:
                 sid = self._writer.register_schema(typename, "ros2msg", rosmsg.msgdef(typename).encode())
                 self._schemas[typename] = sid
-            cid = self._writer.register_channel(topic, "cdr", sid)
+            cid = self._writer.register_channel(topic, "cdr", sid, self._channel_metadata.get(topic))
             self._channels[topic] = cid
         return cid
+
+    def set_channel_metadata(self, topic: str, metadata: dict[str, str]) -> None:
+        """Channel metadata for ``topic`` (e.g. rosbag2's ``offered_qos_profiles``, so that ``ros2 bag play`` latches
+        it); takes effect when the topic's first message is written, so call it before."""
+        if topic in self._channels:
+            raise ValueError(f"{topic} already has its channel: set its metadata before its first message")
+        self._channel_metadata[topic] = dict(metadata)
 
     def write(self, topic: str, typename: str, msg: Any, stamp_s: float) -> None:
         """Write one message, logged at ``stamp_s`` (seconds, the recording's clock)."""

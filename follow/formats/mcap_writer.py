@@ -139,11 +139,14 @@ class ChunkedWriter:
             schema.write(self._chunk)
             return sid
 
-    def register_channel(self, topic: str, message_encoding: str, schema_id: int) -> int:
-        """A new channel id; its record goes into the open chunk."""
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: dict[str, str] | None = None) -> int:
+        """A new channel id; its record (with ``metadata``, e.g. rosbag2's ``offered_qos_profiles``) goes into the
+        open chunk."""
         with self._lock:
             cid = len(self._channels) + 1
-            channel = Channel(id=cid, topic=topic, message_encoding=message_encoding, schema_id=schema_id, metadata={})
+            channel = Channel(id=cid, topic=topic, message_encoding=message_encoding, schema_id=schema_id,
+                              metadata=dict(metadata or {}))
             self._channels[cid] = channel
             self._counts[cid] = 0
             channel.write(self._chunk)

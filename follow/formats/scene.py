@@ -404,7 +404,8 @@ def virtual_placement(mapping: MappingConfig, camera_frame: str, T_base_tool_sta
 # ---------------------------------------------------------------- the writer
 class MessageSink(Protocol):
     """Where scene messages go: :class:`follow.formats.mcap_recorder.McapRecorder` is one (its ``write_cdr``). A
-    sink that also has ``write_cdr_ns(topic, typename, data, log_ns)`` gets integer-nanosecond log times."""
+    sink that also has ``write_cdr_ns(topic, typename, data, log_ns)`` gets integer-nanosecond log times; one with
+    ``set_channel_metadata(topic, metadata)`` gets the latched QoS of ``/tf_static`` and ``/robot_description``."""
 
     def write_cdr(self, topic: str, typename: str, data: bytes, stamp_s: float) -> None:
         """Write one CDR-serialised message logged at ``stamp_s`` (s)."""
@@ -450,6 +451,10 @@ class SceneWriter:
         self.messages: dict[str, int] = {}
         self.bytes: dict[str, int] = {}
         self._write_ns = getattr(recorder, "write_cdr_ns", None)
+        set_metadata = getattr(recorder, "set_channel_metadata", None)
+        if set_metadata is not None:  # latched, as rosbag2 records a transient-local publisher
+            for topic in LATCHED_TOPICS:
+                set_metadata(topic, {"offered_qos_profiles": LATCHED_QOS_YAML})
         self._tf = JointTfPacker(self.model)
         self._start_ns: int | None = None
         self._T_start: FloatArray | None = None

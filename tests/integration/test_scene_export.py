@@ -121,6 +121,12 @@ def test_a_replay_run_carries_its_scene_and_it_composes_to_the_tcp_pose(exported
         assert np.abs(_tool_in_base(by_topic[scene.TF_STATIC_TOPIC], tfm)[:3, 3] - [p.x, p.y, p.z]).max() < 1e-9
     # the clouds at run.scene_cloud_rate_hz (1 Hz), every 8th pixel of a 512 × 424 frame at most
     assert duration_s - 1 <= index.counts[scene.CLOUD_TOPIC] <= duration_s + 1
+    # written as the run went, /tf_static and /robot_description are latched as rosbag2 records them
+    with open(run, "rb") as f:
+        channels = {c.topic: c for c in make_reader(f).get_summary().channels.values()}  # type: ignore[union-attr]
+    for topic in scene.LATCHED_TOPICS:
+        assert channels[topic].metadata == {"offered_qos_profiles": scene.LATCHED_QOS_YAML}, topic
+    assert channels[scene.TF_TOPIC].metadata == {}
     # the export of such a run rebuilds the same scene
     exported_tf = [m for _, _, _, m in iter_messages(summary.output, {scene.TF_TOPIC})]
     assert [_stamp(m.transforms[0]) for m in exported_tf] == [_stamp(m.transforms[0]) for m in tfs]

@@ -1,15 +1,15 @@
 """PCL's per-point mean distance to the k nearest neighbours (StatisticalOutlierRemoval's statistic), exactly and fast.
 
 Points are counting-sorted into cubes of side ``cell_m`` (each cube's points contiguous, coordinates copied in that
-order; a table of where each row of cubes starts lets searches skip empty rows). The cubes are processed one at a
-time: the 3×3×3 block around a cube is gathered once and shared by every point in it. A point's k + 1 nearest (itself
-included) are proven to lie in the block when at least k + 1 block points lie within the point's distance to the
-block's boundary; then they are picked by a threshold (guessed from the previous point, corrected by counting passes —
-secant steps, bisection when one overshoots — that vectorize), copied out of the cubes that reach within the threshold
-only, and their mean taken from the sum of all the candidates' square roots less the few largest. The points the block
-cannot prove (sparse parts, outliers, a few %) are searched after all the others, in the rows of cubes that meet a ball
-around them, widened until it holds k + 1 points; a point found on the way whose own k + 1 nearest are known bounds the
-radius (they all lie within the distance to it plus its radius).
+order; a table of where each row of cubes starts lets searches skip empty rows). The cubes are processed one at a time:
+the 3×3×3 block around a cube is gathered once and shared by every point in it. A point's k + 1 nearest (itself
+included) are proven to lie in the block when at least k + 1 block points lie within the point's distance to the block's
+boundary; then they are picked by a threshold (guessed from the previous point, corrected by counting passes — secant
+steps, bisection when one overshoots — that vectorize), copied out of the block, and their mean taken from the sum of
+all the candidates' square roots less the few largest. The points the block cannot prove (sparse parts, outliers, a few
+per cent) are searched after all the others, in the rows of cubes that meet a ball around them, widened until it holds
+k + 1 points; a point found on the way whose own k + 1 nearest are known bounds the radius (they all lie within the
+distance to it plus its radius).
 
 Squared distances are float32 ``dx² + dy² + dz²``, as FLANN (PCL's kd-tree) computes them. PCL sums the k square roots
 in double in ascending order and rounds the mean to float32; any summation order gives the same float32 unless the
@@ -103,33 +103,22 @@ def _sort_into(pts, cell, origin, dims, cstart, rows, order, xs, ys, zs, keys, s
 
 
 @njit(cache=True, nogil=True)
-def _gather(cstart, dims, xs, ys, zs, c0, c1, c2, bx, by, bz, boff):  # type: ignore[no-untyped-def]
-    """Copy the 3×3×3 cubes around (c0, c1, c2) into bx, by, bz; ``boff[4·(3·ai + bi) + xi]`` is where cube
-    (c0 − 1 + xi, c1 − 1 + bi, c2 − 1 + ai) starts there (xi = 3: where that row ends). Returns the count."""
+def _gather(cstart, dims, xs, ys, zs, c0, c1, c2, bx, by, bz):  # type: ignore[no-untyped-def]
+    """Copy the 3×3×3 cubes around (c0, c1, c2) into bx, by, bz (each row of three cubes is one sorted range); returns
+    the count."""
     d0 = dims[0]
     d1 = dims[1]
+    x0 = max(c0 - 1, 0)
+    x1 = min(c0 + 1, d0 - 1) + 1
     m = _U0
-    for ai in range(3):
-        a = c2 - 1 + ai
-        for bi in range(3):
-            b = c1 - 1 + bi
-            r = 4 * (3 * ai + bi)
-            if a < 0 or a >= dims[2] or b < 0 or b >= d1:
-                for xi in range(4):
-                    boff[r + xi] = m
-                continue
+    for a in range(max(c2 - 1, 0), min(c2 + 1, dims[2] - 1) + 1):
+        for b in range(max(c1 - 1, 0), min(c1 + 1, d1 - 1) + 1):
             base = d0 * (b + d1 * a)
-            for xi in range(3):
-                boff[r + xi] = m
-                x = c0 - 1 + xi
-                if x < 0 or x >= d0:
-                    continue
-                for j in range(np.uint64(cstart[base + x]), np.uint64(cstart[base + x + 1])):
-                    bx[m] = xs[j]
-                    by[m] = ys[j]
-                    bz[m] = zs[j]
-                    m += _U1
-            boff[r + 3] = m
+            for j in range(np.uint64(cstart[base + x0]), np.uint64(cstart[base + x1])):
+                bx[m] = xs[j]
+                by[m] = ys[j]
+                bz[m] = zs[j]
+                m += _U1
     return np.int64(m)
 
 
@@ -380,23 +369,9 @@ def _block_d2(bx, by, bz, m, px, py, pz, tg, d2s):  # type: ignore[no-untyped-de
     return np.int64(c)
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _compact_near(d2s, boff, xlo, xhi, ylo, yhi, zlo, zhi, tg, sel):  # type: ignore[no-untyped-def]
-    """The values ≤ tg from the block's cubes in columns xlo..xhi − 1, rows ylo..yhi and layers zlo..zhi."""
-    c = _U0
-    for ai in range(zlo, zhi + 1):
-        for bi in range(ylo, yhi + 1):
-            r = 4 * (3 * ai + bi)
-            for j in range(np.uint64(boff[r + xlo]), np.uint64(boff[r + xhi])):
-                u = d2s[j]
-                sel[c] = u
-                c += _U1 if u <= tg else _U0
-    return np.int64(c)
-
-
 @njit(cache=True, nogil=True)
-def _means(origin, dims, cell, cstart, rows, order, xs, ys, zs, skeys, k, guess, slack, out,  # type: ignore[no-untyped-def]
-           bx, by, bz, d2s, sel, fbuf, tops, ptg, boff, sc, pend, ibuf):
+def _means(origin, dims, cell, cstart, rows, order, xs, ys, zs, skeys, k, guess, out,  # type: ignore[no-untyped-def]
+           bx, by, bz, d2s, sel, fbuf, tops, ptg, sc, pend, ibuf):
     """The mean distances of every sorted point into ``out`` (by original index); see the module."""
     n = xs.shape[0]
     k1 = k + 1
@@ -408,10 +383,7 @@ def _means(origin, dims, cell, cstart, rows, order, xs, ys, zs, skeys, k, guess,
         c0 = key % dims[0]
         c1 = (key // dims[0]) % dims[1]
         c2 = key // (dims[0] * dims[1])
-        m = _gather(cstart, dims, xs, ys, zs, c0, c1, c2, bx, by, bz, boff)
-        fx = origin[0] + c0 * cell
-        fy = origin[1] + c1 * cell
-        fz = origin[2] + c2 * cell
+        m = _gather(cstart, dims, xs, ys, zs, c0, c1, c2, bx, by, bz)
         for t in range(t0, t1):
             px = xs[t]
             py = ys[t]
@@ -425,17 +397,9 @@ def _means(origin, dims, cell, cstart, rows, order, xs, ys, zs, skeys, k, guess,
                 c = _block_d2(bx, by, bz, m, px, py, pz, tg, d2s)
                 ok, tg, c = _tighten(d2s, m, c, tg, r2, k1)
                 if ok:
-                    # the neighbour cubes farther than the threshold hold no candidate
-                    rp = math.sqrt(np.float64(tg)) * (1.0 + _PROOF_MARGIN) + slack
-                    qx = np.float64(px) - fx
-                    qy = np.float64(py) - fy
-                    qz = np.float64(pz) - fz
-                    cn = _compact_near(d2s, boff, 0 if qx <= rp else 1, 3 if cell - qx <= rp else 2,
-                                       0 if qy <= rp else 1, 2 if cell - qy <= rp else 1,
-                                       0 if qz <= rp else 1, 2 if cell - qz <= rp else 1, tg, sel)
-                    if cn != c:  # cannot happen; the whole block then
-                        cn = _compact(d2s, m, tg, sel)
-                    mean, top = _finish(sel, cn, k1, k, sc)
+                    # the whole block in two interleaved streams: faster than skipping the cubes beyond the threshold
+                    # (measured), whose per-cube ranges cost more than the few distances they save
+                    mean, top = _finish(sel, _compact(d2s, m, tg, sel), k1, k, sc)
                     guess = np.float32(max(top, np.float32(1e-12)) * 1.1)
                     tops[t] = top
                     out[order[t]] = mean
@@ -458,19 +422,18 @@ def _means(origin, dims, cell, cstart, rows, order, xs, ys, zs, skeys, k, guess,
 
 
 # each thread (and asyncio task) sees its own context, so concurrent filters never share these arrays
-_WORK: contextvars.ContextVar[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None] = (
+_WORK: contextvars.ContextVar[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None] = (
     contextvars.ContextVar("follow_knn_work", default=None))
 
 
-def _work(n: int, ncell: int, nrow: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                                  np.ndarray]:
+def _work(n: int, ncell: int, nrow: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """This thread's work arrays, grown to hold ``n`` points, ``ncell`` cubes and ``nrow`` rows."""
     w = _WORK.get()
     if w is None or w[0].shape[1] < n or w[2].shape[0] < ncell + 2 or w[3].shape[0] < nrow + 1:
         old = (0, 0, 0) if w is None else (w[0].shape[1], w[2].shape[0], w[3].shape[0])
         cap, ccap, rcap = max(n, 1024, old[0]), max(ncell + 2, 1024, old[1]), max(nrow + 1, 1024, old[2])
         w = (np.empty((11, cap), np.float32), np.empty((5, cap), np.int64), np.empty(ccap, np.int32),
-             np.empty(rcap, np.int64), np.empty(36, np.int64), np.empty(1, np.int32))
+             np.empty(rcap, np.int64), np.empty(1, np.int32))
         _WORK.set(w)
     return w
 
@@ -482,15 +445,13 @@ def mean_knn_dists(pts: Float32Array, k: int, cell: float) -> Float32Array:
     origin, dims = _grid_dims(pts, cell)
     ncell = int(dims[0]) * int(dims[1]) * int(dims[2])
     nrow = int(dims[1]) * int(dims[2])
-    f, i, cstart, rows, boff, sc = _work(n, ncell, nrow)
+    f, i, cstart, rows, sc = _work(n, ncell, nrow)
     xs, ys, zs = f[0, :n], f[1, :n], f[2, :n]
     order, keys, skeys = i[0, :n], i[1, :n], i[2, :n]
     _sort_into(pts, cell, origin, dims, cstart, rows, order, xs, ys, zs, keys, skeys)
     out = np.empty(n, np.float32)
-    # absolute slack of the cube pruning: float64 rounding of the coordinates, far below it
-    slack = 1e-6 * cell + 1e-12 * (float(np.abs(origin).max()) + cell * float(dims.max()))
     return np.asarray(_means(origin, dims, cell, cstart, rows, order, xs, ys, zs, skeys, k, np.float32(cell * cell),
-                             slack, out, f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], boff, sc, i[3], i[4]))
+                             out, f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], sc, i[3], i[4]))
 
 
 @njit(cache=True, nogil=True)
@@ -520,12 +481,14 @@ def _bounds(pts):  # type: ignore[no-untyped-def]
     lo = np.empty(3)
     hi = np.empty(3)
     for a in range(3):
-        lo[a] = pts[0, a]
-        hi[a] = pts[0, a]
-    for a in range(3):
+        # in locals, not the arrays: a store per point made this pass ~8× slower
+        mn = pts[0, a]
+        mx = pts[0, a]
         for i in range(pts.shape[0]):
-            lo[a] = min(lo[a], pts[i, a])
-            hi[a] = max(hi[a], pts[i, a])
+            mn = min(mn, pts[i, a])
+            mx = max(mx, pts[i, a])
+        lo[a] = mn
+        hi[a] = mx
     return lo, hi
 
 

@@ -336,6 +336,10 @@ def finish(out: Path, spec: SweepSpec, overrides: dict[int, dict[str, str]], exe
     entries = Journal(out / JOURNAL).read()
     results = write_results(out, spec, entries, overrides)
     files = {"results": out / RESULTS, "summary": out / SUMMARY, "spec": out / SPEC_FILE, "journal": out / JOURNAL}
+    for name in ("results", "summary"):  # the Parquet twins, when pyarrow wrote them
+        twin = files[name].with_suffix(".parquet")
+        if twin.exists():
+            files[f"{name}_parquet"] = twin
     best = results[0] if results and results[0].objective is not None else None
     if best is not None:
         files["best"] = write_best(out, spec, best)

@@ -79,6 +79,10 @@ def test_local_grid_rows_ranking_and_files(local: tuple[Path, dict[str, Any]], r
     assert float(srows[0]["objective_worst_accuracy_pct"]) == worst[ranking[0]["config"]]
     assert "mapping.smoothing.predict_s" in (out / "sweep.yaml").read_text()
     assert len((out / "journal.jsonl").read_text().splitlines()) == 8
+    # the summary names every file it wrote, the Parquet twins too (the sweep extra brings pyarrow)
+    expect = {"results": "results.csv", "summary": "summary.csv", "spec": "sweep.yaml", "journal": "journal.jsonl",
+              "best": "best.yaml", "results_parquet": "results.parquet", "summary_parquet": "summary.parquet"}
+    assert {k: Path(v).name for k, v in summary["files"].items()} == expect
 
 
 def test_parquet_twins_hold_the_csv_tables(local: tuple[Path, dict[str, Any]]) -> None:

@@ -233,6 +233,26 @@ def test_replay_on_a_robot_over_rtde(tmp_path: Path) -> None:
     assert peak is not None and 0.0 < peak <= 1.02 * 0.25, peak
 
 
+def _reference_poses_on_disk(rec: Path) -> int:
+    """Reference poses in the complete chunks of a recording being written (0 before its first chunk)."""
+    from follow.errors import FollowError
+
+    try:
+        return index_mcap(rec).counts.get(REFERENCE_POSE_TOPIC, 0) if rec.exists() else 0
+    except FollowError:  # not even its header yet
+        return 0
+
+
+def _wait_slowly(predicate: Any, timeout_s: float) -> bool:
+    """``wait_for`` at a 50 ms poll: each look reads the growing file."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return bool(predicate())
+
+
 def test_record_with_a_reference_robot_and_evaluate_against_it(tmp_path: Path) -> None:
     from follow.profile import RobotConfig
     from follow.robots.rtde import open_rtde
@@ -246,8 +266,9 @@ def test_record_with_a_reference_robot_and_evaluate_against_it(tmp_path: Path) -
         robot = open_rtde(RobotConfig(type="rtde", host=fake.host, rtde_data_timeout_s=0.3))
         try:
             q0 = robot.state().q_rad
-            assert wait_for(rec.exists, 20.0)
-            time.sleep(0.6)
+            # move once the recording holds a reference pose (its first chunk is on disk): the start pose is in it
+            # however long the recorder took to reach the robot
+            assert _wait_slowly(lambda: _reference_poses_on_disk(rec) > 0, 20.0)
             robot.move_to(q0 + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]), speed_rad_s=1.0, accel_rad_s2=4.0)
             q1 = robot.state().q_rad
         finally:

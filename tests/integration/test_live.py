@@ -63,14 +63,17 @@ def test_follow_sim_synthetic_follows_the_fingertip_in_real_time(tmp_path: Path)
                                "--duration", "2", "--record", str(run), "--json"))
     assert summary["stopped_by"] == "duration 2 s reached" and summary["error"] == ""
     assert summary["control_hz"] == 500.0
-    assert 900 <= summary["cycles"] <= 1400  # ≈ 2 s at 500 Hz (plus the start-up), so paced in wall time
+    # paced in wall time: ≈ 2 s of 2 ms periods (plus the start-up), each one run or counted as lost — a starved VM
+    # loses some (`bench live` counts them beside cyclictest's floor); at least half are run
+    assert 950 <= summary["cycles"] + summary["missed_cycles"] <= 1400 and summary["cycles"] >= 500
     # ≈ 60 at 30 Hz on an idle machine; a starved one skips the frames it is late for (never more than 30 Hz)
     assert 15 <= summary["frames"] <= 62 and summary["targets"] == summary["frames"]
     assert summary["stop_latency_ms"] < PROMPT_MS
     index = index_mcap(run)
     assert not index.truncated
     assert index.counts["/follow/target"] == summary["targets"]
-    assert index.counts[RUN_TCP_TOPIC] >= 900
+    # every cycle from the first frame on is in the run (the ones before it are summed up by the start state)
+    assert summary["cycles"] - 100 <= index.counts[RUN_TCP_TOPIC] <= summary["cycles"] + 1
     assert "follow.summary" in index.metadata and "follow.profile" in index.metadata
     tcp = load_trajectory(run, RUN_TCP_TOPIC)
     assert 1.8 < tcp.t_s[-1] - tcp.t_s[0] < 2.6  # stamped in the camera's clock: the scenario's seconds

@@ -394,6 +394,14 @@ def _controller_version(host: str) -> tuple[int, ...]:
     return tuple(int(g) for g in m.groups() if g is not None)
 
 
+PROGRAM_START_WAIT_S = 1.0  # how long open_rtde waits for the data stream to show the program it started
+
+
+def _program_running(s: RobotState) -> bool:
+    """Whether a state shows the control program playing (runtime state and the program-running status bit)."""
+    return s.runtime_state == RUNTIME_PLAYING and bool(int(s.extra.get("robot_status_bits", 3)) & BIT_PROGRAM_RUNNING)
+
+
 def open_rtde(config: RobotConfig) -> RtdeRobot:
     """Connect to the UR controller at ``config.host`` and return a checked, ready :class:`RtdeRobot`.
 
@@ -430,7 +438,14 @@ def open_rtde(config: RobotConfig) -> RtdeRobot:
         except RuntimeError as exc:
             raise _map_error(host, exc, "starting the control interface") from exc
         robot = RtdeRobot(config, host, control, receive, frequency_hz, version)
-        robot._check(robot.state())
+        # the control interface has just started the program; on a loaded host the receive thread may still hold a
+        # package from the moment before (program stopped): give the stream up to PROGRAM_START_WAIT_S to show it
+        state = robot.state()
+        deadline = time.monotonic() + PROGRAM_START_WAIT_S
+        while not _program_running(state) and time.monotonic() < deadline:
+            time.sleep(0.005)
+            state = robot.state()
+        robot._check(state)
         log.info("robot %s: PolyScope %s, %g Hz, lookahead %g s, gain %g", host,
                  ".".join(map(str, version)), frequency_hz, config.servoj_lookahead_s, config.servoj_gain)
         return robot

@@ -158,25 +158,30 @@ class ChunkedWriter:
         parts: Sequence[Buffer] = (data,) if isinstance(data, (bytes, bytearray, memoryview)) else data
         size = sum(memoryview(part).nbytes for part in parts)
         self._raise_if_failed()
-        now = time.monotonic()
         with self._lock:
-            if self._chunk_opened_s is None:
-                self._chunk_opened_s = now
-                self._chunk_start_ns = self._chunk_end_ns = log_ns
-            self._chunk_start_ns = min(self._chunk_start_ns, log_ns)
-            self._chunk_end_ns = max(self._chunk_end_ns, log_ns)
             self._chunk_index.setdefault(channel_id, []).append((log_ns, self._chunk.count))
             # a Message record: opcode, length, channel id, sequence, log time, publish time, data
             self._chunk.write(struct.pack("<BQHIQQ", Opcode.MESSAGE, 22 + size, channel_id, 0, log_ns, log_ns))
             for part in parts:
                 self._chunk.write(part)
-            self._counts[channel_id] += 1
-            self._message_count += 1
-            self._start_ns = log_ns if self._start_ns is None else min(self._start_ns, log_ns)
-            self._end_ns = max(self._end_ns, log_ns)
-            due = self._chunk.count >= self._chunk_size or now - self._chunk_opened_s >= self._flush_interval_s
+            due = self._count_added(channel_id, 1, log_ns, log_ns)
         if due:
             self.flush()
+
+    def _count_added(self, channel_id: int, n: int, first_ns: int, last_ns: int) -> bool:
+        """Book ``n`` messages of ``channel_id`` just written into the open chunk, logged ``first_ns`` … ``last_ns``
+        (the lock held); True when the chunk is now full or old."""
+        now = time.monotonic()
+        if self._chunk_opened_s is None:
+            self._chunk_opened_s = now
+            self._chunk_start_ns = self._chunk_end_ns = first_ns
+        self._chunk_start_ns = min(self._chunk_start_ns, first_ns)
+        self._chunk_end_ns = max(self._chunk_end_ns, last_ns)
+        self._counts[channel_id] += n
+        self._message_count += n
+        self._start_ns = first_ns if self._start_ns is None else min(self._start_ns, first_ns)
+        self._end_ns = max(self._end_ns, last_ns)
+        return self._chunk.count >= self._chunk_size or now - self._chunk_opened_s >= self._flush_interval_s
 
     def add_messages(self, channel_id: int, log_ns: NDArray[np.int64], payloads: NDArray[np.uint8]) -> None:
         """Append ``n`` messages of one channel at once: ``log_ns`` (n,) log times (ns), ``payloads`` (n, size) their
@@ -197,22 +202,11 @@ class ChunkedWriter:
         records = np.empty((n, _MESSAGE_HEADER.itemsize + size), dtype=np.uint8)
         records[:, :_MESSAGE_HEADER.itemsize] = header.view(np.uint8).reshape(n, _MESSAGE_HEADER.itemsize)
         records[:, _MESSAGE_HEADER.itemsize:] = payloads
-        first_ns, last_ns = int(times.min()), int(times.max())
-        now = time.monotonic()
         with self._lock:
-            if self._chunk_opened_s is None:
-                self._chunk_opened_s = now
-                self._chunk_start_ns = self._chunk_end_ns = first_ns
-            self._chunk_start_ns = min(self._chunk_start_ns, first_ns)
-            self._chunk_end_ns = max(self._chunk_end_ns, last_ns)
             offsets = self._chunk.count + records.shape[1] * np.arange(n)
             self._chunk_index.setdefault(channel_id, []).extend(zip(times.tolist(), offsets.tolist(), strict=True))
             self._chunk.write(records.tobytes())
-            self._counts[channel_id] += n
-            self._message_count += n
-            self._start_ns = first_ns if self._start_ns is None else min(self._start_ns, first_ns)
-            self._end_ns = max(self._end_ns, last_ns)
-            due = self._chunk.count >= self._chunk_size or now - self._chunk_opened_s >= self._flush_interval_s
+            due = self._count_added(channel_id, n, int(times.min()), int(times.max()))
         if due:
             self.flush()
 

@@ -100,13 +100,13 @@ def free_loopback(first: int = 50, last: int = 250) -> str:
     raise RuntimeError("no free loopback address for a fake UR controller")
 
 
-def wait_for(predicate: Any, timeout_s: float = 5.0) -> bool:
-    """Poll ``predicate()`` until true or timeout."""
+def wait_for(predicate: Any, timeout_s: float = 5.0, poll_s: float = 0.01) -> bool:
+    """Poll ``predicate()`` every ``poll_s`` until true or timeout."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if predicate():
             return True
-        time.sleep(0.01)
+        time.sleep(poll_s)
     return bool(predicate())
 
 

@@ -246,16 +246,6 @@ def _reference_poses_on_disk(rec: Path) -> int:
         return 0
 
 
-def _wait_slowly(predicate: Any, timeout_s: float) -> bool:
-    """``wait_for`` at a 50 ms poll: each look reads the growing file."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return bool(predicate())
-
-
 def test_record_with_a_reference_robot_and_evaluate_against_it(tmp_path: Path) -> None:
     from follow.profile import RobotConfig
     from follow.robots.rtde import open_rtde
@@ -271,7 +261,7 @@ def test_record_with_a_reference_robot_and_evaluate_against_it(tmp_path: Path) -
             q0 = robot.state().q_rad
             # move once the recording holds a reference pose (its first chunk is on disk): the start pose is in it
             # however long the recorder took to reach the robot
-            assert _wait_slowly(lambda: _reference_poses_on_disk(rec) > 0, 20.0)
+            assert wait_for(lambda: _reference_poses_on_disk(rec) > 0, 20.0, poll_s=0.05)  # each look reads the file
             robot.move_to(q0 + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]), speed_rad_s=1.0, accel_rad_s2=4.0)
             q1 = robot.state().q_rad
         finally:

@@ -377,6 +377,9 @@ class RunConfig:
     scene_cloud_rate_hz: float = _f(1.0, 0.0, 30.0, unit="Hz",
                                     doc="point clouds of the frame (/follow/cloud) a second (0: none)")
     scene_cloud_stride: int = _f(8, 1, 64, unit="px", doc="the cloud keeps every n-th pixel of each row and column")
+    scene_meshes: bool = _f(True, doc="embed UR's link meshes (/follow/robot_meshes, once: 0.1-0.7 MB) for the "
+                                      "UR3/5/10 when the follow[meshes] extra is installed; else the URDF's "
+                                      "primitives are the arm")
 
 
 @dataclass(frozen=True)

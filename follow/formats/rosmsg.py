@@ -31,10 +31,18 @@ UR_JOINT_NAMES = (
 
 @functools.cache
 def typestore() -> Any:
-    """The shared rosbags typestore for ROS 2 Humble message types."""
-    from rosbags.typesys import Stores, get_typestore
+    """The shared rosbags typestore: ROS 2 Humble's message types and Foxglove's scene types
+    (:mod:`follow.formats.foxglove_msgs`)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-    return get_typestore(Stores.ROS2_HUMBLE)
+    from follow.formats.foxglove_msgs import DEFINITIONS
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    extra: dict[str, Any] = {}
+    for name, text in DEFINITIONS.items():
+        extra.update(get_types_from_msg(text, name))
+    store.register(extra)
+    return store
 
 
 @functools.cache

@@ -58,7 +58,8 @@ class RunLog:
             self.scene = SceneWriter(self.recorder, profile, camera_frame=camera_frame,
                                      joint_rate_hz=profile.run.scene_tf_rate_hz,
                                      cloud_rate_hz=profile.run.scene_cloud_rate_hz,
-                                     cloud_stride=profile.run.scene_cloud_stride)
+                                     cloud_stride=profile.run.scene_cloud_stride,
+                                     robot_meshes=profile.run.scene_meshes)
             self.scene.warm_up()
 
     def depth(self, frame: DepthFrame, depth_topic: str, info_topic: str) -> None:

@@ -14,6 +14,10 @@ topic                       type                            what
                                                             float32, m)
 ``/follow/target_marker``   visualization_msgs/msg/Marker   a sphere on the target (camera frame)
 ``/follow/goal_marker``     visualization_msgs/msg/Marker   a sphere on the TCP goal (``base``)
+``/follow/robot_meshes``    foxglove_msgs/msg/SceneUpdate   UR's link meshes (binary glTF), one entity per
+                                                            link, locked to its frame, once
+                                                            (:mod:`follow.formats.meshes`; UR3/5/10 with the
+                                                            ``follow[meshes]`` extra, else not written)
 ==========================  ==============================  ================================================
 
 Transforms follow robot_state_publisher's convention: one ``TransformStamped`` per URDF joint, ``frame_id`` the
@@ -39,7 +43,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from follow.formats import rosmsg, urdf
+from follow.formats import foxglove_msgs, meshes, rosmsg, urdf
 from follow.frames import Float32Array, FloatArray
 from follow.geometry import matrix_to_quat, quat_to_matrix
 from follow.kinematics import URModel, model_by_name
@@ -51,6 +55,7 @@ TRANSFORM_STAMPED = "geometry_msgs/msg/TransformStamped"
 MARKER = "visualization_msgs/msg/Marker"
 STRING = "std_msgs/msg/String"
 POINT_CLOUD2 = "sensor_msgs/msg/PointCloud2"
+SCENE_UPDATE = foxglove_msgs.SCENE_UPDATE
 
 ROBOT_DESCRIPTION_TOPIC = "/robot_description"
 TF_TOPIC = "/tf"
@@ -58,8 +63,11 @@ TF_STATIC_TOPIC = "/tf_static"
 CLOUD_TOPIC = "/follow/cloud"
 TARGET_MARKER_TOPIC = "/follow/target_marker"
 GOAL_MARKER_TOPIC = "/follow/goal_marker"
-SCENE_TOPICS = (ROBOT_DESCRIPTION_TOPIC, TF_STATIC_TOPIC, TF_TOPIC, CLOUD_TOPIC, TARGET_MARKER_TOPIC, GOAL_MARKER_TOPIC)
-LATCHED_TOPICS = (ROBOT_DESCRIPTION_TOPIC, TF_STATIC_TOPIC)  # transient-local in ROS 2 (see LATCHED_QOS_YAML)
+ROBOT_MESHES_TOPIC = "/follow/robot_meshes"
+SCENE_TOPICS = (ROBOT_DESCRIPTION_TOPIC, TF_STATIC_TOPIC, TF_TOPIC, CLOUD_TOPIC, TARGET_MARKER_TOPIC, GOAL_MARKER_TOPIC,
+                ROBOT_MESHES_TOPIC)
+# transient-local in ROS 2 (see LATCHED_QOS_YAML)
+LATCHED_TOPICS = (ROBOT_DESCRIPTION_TOPIC, TF_STATIC_TOPIC, ROBOT_MESHES_TOPIC)
 
 BASE_FRAME = urdf.BASE_FRAME
 VIRTUAL_CAMERA_FRAME = "follow_virtual_camera"
@@ -86,6 +94,7 @@ LATCHED_QOS_YAML = """- history: 3
 
 _TARGET_RGBA = (1.0, 0.45, 0.05, 0.9)
 _GOAL_RGBA = (0.1, 0.8, 0.3, 0.9)
+_MESH_RGBA = (0.78, 0.80, 0.82, 1.0)  # UR's light grey
 _PRESENT_MARKER_NS = {TARGET_MARKER_TOPIC: "target", GOAL_MARKER_TOPIC: "goal"}
 
 
@@ -196,6 +205,31 @@ def sphere_marker(ns: int, frame_id: str, namespace: str, p_m: FloatArray | None
         uv_coordinates=[], text="", mesh_resource="",
         mesh_file=t["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, np.uint8)),
         mesh_use_embedded_materials=False)
+
+
+def robot_meshes_msg(ns: int, link_meshes: Sequence[meshes.LinkMesh],
+                     rgba: tuple[float, float, float, float] = _MESH_RGBA) -> Any:
+    """foxglove_msgs/SceneUpdate: one entity per link (``id`` and ``frame_id`` the link, ``frame_locked`` so it
+    moves with ``/tf``, no lifetime), holding that link's mesh as an embedded binary glTF ``ModelPrimitive`` at the
+    mesh's pose in the link frame, drawn in ``rgba``; stamped ``ns``."""
+    t = rosmsg.typestore().types
+    vector3, point, quaternion = (t["geometry_msgs/msg/Vector3"], t["geometry_msgs/msg/Point"],
+                                  t["geometry_msgs/msg/Quaternion"])
+    color = t["foxglove_msgs/msg/Color"](r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+    entities = []
+    for mesh in link_meshes:
+        T = mesh.T_link_mesh
+        qx, qy, qz, qw = matrix_to_quat(T[:3, :3])
+        pose = t["geometry_msgs/msg/Pose"](position=point(x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
+                                           orientation=quaternion(x=qx, y=qy, z=qz, w=qw))
+        model = t["foxglove_msgs/msg/ModelPrimitive"](
+            pose=pose, scale=vector3(x=1.0, y=1.0, z=1.0), color=color, override_color=True, url="",
+            media_type=meshes.MESH_MEDIA_TYPE, data=np.frombuffer(mesh.glb, dtype=np.uint8))
+        entities.append(t["foxglove_msgs/msg/SceneEntity"](
+            timestamp=ros_time(ns), frame_id=mesh.link, id=mesh.link,
+            lifetime=t["builtin_interfaces/msg/Duration"](sec=0, nanosec=0), frame_locked=True, metadata=[],
+            arrows=[], cubes=[], spheres=[], cylinders=[], lines=[], triangles=[], texts=[], models=[model]))
+    return t[SCENE_UPDATE](deletions=[], entities=entities)
 
 
 def quat_mul(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
@@ -427,6 +461,8 @@ class SceneWriter:
             ``stride²``-th point of a flat (N, 3) one (the same 1/stride² either way).
         cloud_max_points: at most this many points a cloud (evenly thinned beyond it).
         marker_diameter_m: the target and goal spheres' diameter, m.
+        robot_meshes: write UR's link meshes on ``/follow/robot_meshes`` when the arm has them here
+            (:func:`follow.formats.meshes.link_meshes`).
 
     Stamps (``stamp`` arguments) are float seconds of the run's clock or a ROS time (a message's
     ``header.stamp``): the scene's messages carry exactly the stamp given.
@@ -434,7 +470,8 @@ class SceneWriter:
 
     def __init__(self, recorder: MessageSink, profile: Profile | None = None, model: URModel | None = None, *,
                  camera_frame: str = DEFAULT_CAMERA_FRAME, joint_rate_hz: float = 50.0, cloud_rate_hz: float = 10.0,
-                 cloud_stride: int = 4, cloud_max_points: int = 20_000, marker_diameter_m: float = 0.03) -> None:
+                 cloud_stride: int = 4, cloud_max_points: int = 20_000, marker_diameter_m: float = 0.03,
+                 robot_meshes: bool = True) -> None:
         if joint_rate_hz < 0 or cloud_rate_hz < 0 or cloud_stride < 1 or cloud_max_points < 1 or marker_diameter_m <= 0:
             raise ValueError("SceneWriter: rates must be ≥ 0 Hz, cloud_stride and cloud_max_points ≥ 1, the marker "
                              "diameter > 0 m")
@@ -448,6 +485,7 @@ class SceneWriter:
         self.cloud_max_points = int(cloud_max_points)
         self.marker_diameter_m = float(marker_diameter_m)
         self.placement: CameraPlacement | None = extrinsic_placement(self.profile.mapping, self.camera_frame)
+        self.link_meshes: tuple[meshes.LinkMesh, ...] = meshes.link_meshes(self.model) if robot_meshes else ()
         self.messages: dict[str, int] = {}
         self.bytes: dict[str, int] = {}
         self._write_ns = getattr(recorder, "write_cdr_ns", None)
@@ -488,6 +526,8 @@ class SceneWriter:
         perception thread mid-run."""
         for typename in (STRING, TF_MESSAGE, POINT_CLOUD2, MARKER):
             rosmsg.msgdef(typename)
+        if self.link_meshes:
+            rosmsg.serialize(robot_meshes_msg(0, self.link_meshes), SCENE_UPDATE)
         self._urdf_xml = urdf.urdf_xml(self.model)
         rosmsg.serialize(string_msg(""), STRING)
         rosmsg.serialize(tf_message([transform_stamped(0, "base_link", "base", np.eye(4))]), TF_MESSAGE)
@@ -505,8 +545,9 @@ class SceneWriter:
     # ---- the run's events
     def start(self, stamp: Stamp, q_start_rad: FloatArray | None = None,
               first_target_cam_m: FloatArray | None = None) -> None:
-        """Write ``/robot_description`` and ``/tf_static`` (the URDF's fixed joints, and the camera frame when it is
-        known), logged and stamped at ``stamp`` — at or before the run's first message.
+        """Write ``/robot_description``, ``/tf_static`` (the URDF's fixed joints, and the camera frame when it is
+        known) and ``/follow/robot_meshes`` (when the arm has meshes here), logged and stamped at ``stamp`` — at or
+        before the run's first message.
 
         ``q_start_rad`` (6,): the joints the relative mapping starts from (default: the first :meth:`joint_state`);
         with ``first_target_cam_m`` (3,) too the virtual camera is known now (an offline export), else it is
@@ -525,6 +566,8 @@ class SceneWriter:
             self._urdf_xml = urdf.urdf_xml(self.model)
         self._emit(ROBOT_DESCRIPTION_TOPIC, STRING, string_msg(self._urdf_xml), ns)
         self._emit(TF_STATIC_TOPIC, TF_MESSAGE, tf_message(self._static_transforms()), ns)
+        if self.link_meshes:
+            self._emit(ROBOT_MESHES_TOPIC, SCENE_UPDATE, robot_meshes_msg(ns, self.link_meshes), ns)
 
     def joint_state(self, stamp: Stamp, q_rad: FloatArray) -> bool:
         """The arm's joints ``q_rad`` (6,) rad, UR order, at ``stamp``: a ``/tf`` of the six revolute joints, stamped

@@ -259,13 +259,15 @@ def _visuals(model: URModel) -> dict[str, list[_Cylinder]]:
     return out
 
 
-def urdf_xml(model: URModel, robot_name: str | None = None) -> str:
+def urdf_xml(model: URModel, robot_name: str | None = None, primitives: bool = True) -> str:
     """The URDF text of ``model`` (UR names, DH-exact origins, revolute limits from the model, primitive visuals).
 
     ``robot_name``: the ``<robot name>`` (default: the model's name in lower case, e.g. ``ur5e``).
+    ``primitives``: False leaves the links without visuals (a viewer that draws the meshes of
+    :mod:`follow.formats.meshes` on them instead).
     """
     name = robot_name or model.name.lower()
-    visuals = _visuals(model)
+    visuals = _visuals(model) if primitives else {}
     lines = ['<?xml version="1.0"?>',
              f"<!-- {model.name} built by follow.formats.urdf from the DH table of follow.kinematics: "
              "primitives only, no meshes -->",

@@ -6,6 +6,8 @@ versions, so the extra pins one. What is logged (entity paths; every spatial ent
 the URDF's tree, the view shows them in ``base``, the controller's base frame):
 
 - ``robot/…``: the URDF of :mod:`follow.formats.urdf` through rerun's URDF loader (geometry and fixed joints);
+  for the UR3/5/10 with the ``follow[meshes]`` extra, without its primitives: ``robot_meshes/<link>`` then holds
+  UR's mesh of each link (:mod:`follow.formats.meshes`) as a ``Mesh3D`` in the link's frame;
 - ``transforms/joints/<joint>``: each revolute joint's ``T_origin · Rz(q)`` over time;
 - ``transforms/camera/<i>``: the camera frame (extrinsic or the relative mapping's virtual camera,
   :mod:`follow.formats.scene`), static;
@@ -26,7 +28,7 @@ import numpy as np
 from mcap.records import Message
 
 from follow.errors import ConfigError
-from follow.formats import scene, urdf
+from follow.formats import meshes, scene, urdf
 from follow.frames import FloatArray, depth_to_points
 from follow.geometry import matrix_to_quat
 from follow.kinematics import URModel
@@ -38,6 +40,8 @@ INSTALL_HINT = "pip install 'follow[rerun]'"
 EPOCH_NS = 10**17  # stamps beyond this (after 1973) are wall-clock time: a timestamp timeline, else a duration
 
 ENTITY_ROBOT = "robot"
+ENTITY_MESHES = "robot_meshes"
+MESH_RGB = (200, 204, 209)  # UR's light grey
 ENTITY_CLOUD = "world/cloud"
 ENTITY_TARGET = "world/target"
 ENTITY_GOAL = "world/goal"
@@ -117,10 +121,13 @@ def view_3d(run_mcap: str | Path, rrd_path: str | Path | None = None, spawn: boo
     else:
         rec.spawn(default_blueprint=blueprint)
 
+    link_meshes = meshes.link_meshes(arm)
     with tempfile.TemporaryDirectory(prefix="follow-urdf-") as tmp:
         urdf_file = Path(tmp) / f"{arm.name.lower()}.urdf"
-        urdf_file.write_text(urdf.urdf_xml(arm), encoding="utf-8")
+        urdf_file.write_text(urdf.urdf_xml(arm, primitives=not link_meshes), encoding="utf-8")
         rr.urdf.UrdfTree.from_file_path(urdf_file, entity_path_prefix=ENTITY_ROBOT).log_urdf_to_recording(rec)
+    for mesh in link_meshes:
+        _log_mesh(rr, rec, mesh)
 
     placement = scene.extrinsic_placement(inputs.profile.mapping, inputs.camera_frame)
     if placement is None and inputs.first_target_cam_m is not None:
@@ -182,6 +189,18 @@ def view_3d(run_mcap: str | Path, rrd_path: str | Path | None = None, spawn: boo
     if out is not None:
         rec.disconnect()
     return out
+
+
+def _log_mesh(rr: Any, rec: Any, mesh: meshes.LinkMesh) -> None:
+    """One link's mesh, static, in the link's frame (vertex normals from trimesh, for shading)."""
+    import trimesh
+
+    vertices = mesh.vertices_in_link()
+    normals = trimesh.Trimesh(vertices=vertices, faces=mesh.triangles, process=False).vertex_normals
+    entity = f"{ENTITY_MESHES}/{mesh.link}"
+    rec.log(entity, rr.CoordinateFrame(mesh.link), static=True)
+    rec.log(entity, rr.Mesh3D(vertex_positions=vertices, triangle_indices=mesh.triangles, vertex_normals=normals,
+                              albedo_factor=MESH_RGB), static=True)
 
 
 def _log_joints(rr: Any, rec: Any, arm: URModel, joint_ns: list[int], joint_q: list[FloatArray], epoch: bool) -> None:

@@ -1,7 +1,9 @@
 """Foxglove's own readers decode every message of a run with its 3-D scene: @mcap/core reads the file and
-@foxglove/rosmsg2-serialization each message from the schema the file carries. Runs under node when
-FOLLOW_FOXGLOVE_NODE_MODULES names a folder holding those npm packages (`npm install @mcap/core @mcap/nodejs
-@mcap/support @foxglove/rosmsg @foxglove/rosmsg2-serialization`); skips otherwise."""
+@foxglove/rosmsg2-serialization each message from the schema the file carries; the embedded link meshes load in
+three.js' GLTFLoader (what Foxglove's 3D panel loads a glTF model with) and, turned as Foxglove turns every glTF,
+span the same box as UR's own z-up meshes. Runs under node when FOLLOW_FOXGLOVE_NODE_MODULES names a folder holding
+those npm packages (`npm install @mcap/core @mcap/nodejs @mcap/support @foxglove/rosmsg
+@foxglove/rosmsg2-serialization three`); skips otherwise."""
 
 from __future__ import annotations
 
@@ -13,7 +15,9 @@ from pathlib import Path
 
 import pytest
 
+from follow.formats import meshes
 from follow.formats.mcap_reader import index_mcap
+from follow.kinematics import UR5
 from tests.conftest import run_cli
 
 MODULES = os.environ.get("FOLLOW_FOXGLOVE_NODE_MODULES", "")
@@ -63,3 +67,57 @@ def test_foxglove_readers_decode_every_message_of_a_scene_run(short_recording: P
     result = json.loads(out.stdout)
     assert result["counts"] == index_mcap(run).counts  # every message of every topic decoded
     assert result["tf"][0] == "shoulder_link" and result["tcp"] == "base"
+
+
+MESH_CHECK = """
+import { McapIndexedReader } from "@mcap/core";
+import { FileHandleReadable } from "@mcap/nodejs";
+import { loadDecompressHandlers } from "@mcap/support";
+import { parse } from "@foxglove/rosmsg";
+import { MessageReader } from "@foxglove/rosmsg2-serialization";
+import { open } from "node:fs/promises";
+import * as THREE from "three";
+import { GLTFLoader } from "three/examples/jsm/loaders/GLTFLoader.js";
+
+const handle = await open(process.argv[2], "r");
+const reader = await McapIndexedReader.Initialize({ readable: new FileHandleReadable(handle),
+                                                    decompressHandlers: await loadDecompressHandlers() });
+const out = {};
+for await (const m of reader.readMessages({ topics: ["/follow/robot_meshes"] })) {
+  const schema = reader.schemasById.get(reader.channelsById.get(m.channelId).schemaId);
+  const msg = new MessageReader(parse(new TextDecoder().decode(schema.data), { ros2: true })).readMessage(m.data);
+  for (const e of msg.entities) {
+    const model = e.models[0];
+    const data = model.data.buffer.slice(model.data.byteOffset, model.data.byteOffset + model.data.byteLength);
+    const gltf = await new Promise((resolve, reject) => new GLTFLoader().parse(data, "", resolve, reject));
+    gltf.scene.rotateX(Math.PI / 2);  // Foxglove's ModelCache turns every glTF into its z-up world
+    gltf.scene.updateMatrixWorld(true);
+    const box = new THREE.Box3().setFromObject(gltf.scene);
+    out[e.frame_id] = { locked: e.frame_locked, media: model.media_type, min: box.min.toArray(), max: box.max.toArray() };
+  }
+}
+console.log(JSON.stringify(out));
+await handle.close();
+"""
+
+
+@pytest.mark.skipif(not MODULES or shutil.which("node") is None or not (Path(MODULES) / "node_modules/three").is_dir(),
+                    reason="set FOLLOW_FOXGLOVE_NODE_MODULES to a folder with Foxglove's npm readers and three.js")
+@pytest.mark.skipif(not meshes.link_meshes(UR5), reason=f"no UR5 meshes here ({meshes.INSTALL_HINT})")
+def test_the_embedded_meshes_load_in_foxgloves_gltf_loader_upright(short_recording: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run.mcap"
+    run_cli("replay", str(short_recording), "--profile", "robust", "-o", str(run))
+    script = Path(MODULES) / "follow_check_meshes.mjs"
+    script.write_text(MESH_CHECK)
+    try:
+        out = subprocess.run(["node", str(script), str(run)], capture_output=True, text=True, timeout=120, check=True)
+    finally:
+        script.unlink(missing_ok=True)
+    loaded = json.loads(out.stdout)
+    want = meshes.link_meshes(UR5)
+    assert list(loaded) == [m.link for m in want]
+    for mesh in want:
+        got = loaded[mesh.link]
+        assert got["locked"] and got["media"] == "model/gltf-binary"
+        assert abs(got["min"] - mesh.vertices_m.min(axis=0)).max() < 1e-6  # upright: the same box as UR's z-up mesh
+        assert abs(got["max"] - mesh.vertices_m.max(axis=0)).max() < 1e-6

@@ -13,11 +13,11 @@ import pytest
 from mcap.reader import make_reader
 
 from follow.errors import RecordingError
-from follow.formats import rosmsg, scene, urdf
+from follow.formats import meshes, rosmsg, scene, urdf
 from follow.formats.mcap_reader import index_mcap, iter_messages
 from follow.formats.mcap_recorder import McapRecorder
 from follow.formats.runlog import JOINTS_TOPIC, TCP_TOPIC
-from follow.kinematics import UR10e
+from follow.kinematics import UR5, UR10e
 from follow.sessions.export import ExportSummary, export_scene
 from tests.conftest import REPO, run_cli, run_cli_json, run_follow
 
@@ -144,8 +144,11 @@ def test_scene_topics_types_qos_and_cloud(exported: tuple[Path, ExportSummary]) 
     expected = {scene.ROBOT_DESCRIPTION_TOPIC: scene.STRING, scene.TF_STATIC_TOPIC: scene.TF_MESSAGE,
                 scene.TF_TOPIC: scene.TF_MESSAGE, scene.CLOUD_TOPIC: scene.POINT_CLOUD2,
                 scene.TARGET_MARKER_TOPIC: scene.MARKER, scene.GOAL_MARKER_TOPIC: scene.MARKER}
+    if meshes.link_meshes(UR5):
+        expected[scene.ROBOT_MESHES_TOPIC] = scene.SCENE_UPDATE
     assert {t: index.topics[t] for t in expected} == expected
     assert index.counts[scene.ROBOT_DESCRIPTION_TOPIC] == 1
+    assert index.counts.get(scene.ROBOT_MESHES_TOPIC, 0) == (1 if meshes.link_meshes(UR5) else 0)
     with open(summary.output, "rb") as f:
         channels = {c.topic: c for c in make_reader(f).get_summary().channels.values()}  # type: ignore[union-attr]
     for topic in scene.LATCHED_TOPICS:
@@ -234,11 +237,24 @@ def test_view_3d_writes_an_rrd_with_the_scene(exported: tuple[Path, ExportSummar
     for entity in (view3d.ENTITY_CLOUD, view3d.ENTITY_TARGET, view3d.ENTITY_GOAL, view3d.ENTITY_TCP,
                    view3d.ENTITY_TRAIL, *(f"{view3d.ENTITY_JOINTS}/{n}" for n in rosmsg.UR_JOINT_NAMES)):
         assert rows.get("/" + entity, 0) > 1, entity
-    assert any(e.startswith(f"/{view3d.ENTITY_ROBOT}/") and "visual" in e for e in rows)
+    link_meshes = meshes.link_meshes(UR5)
+    # UR's meshes on the links when example-robot-data is installed, else the URDF's primitives
+    assert any(e.startswith(f"/{view3d.ENTITY_ROBOT}/") and "visual" in e for e in rows) == (not link_meshes)
+    for mesh in link_meshes:
+        for chunk in RrdReader(rrd).stream():
+            if chunk.entity_path != f"/{view3d.ENTITY_MESHES}/{mesh.link}":
+                continue
+            for row in chunk.to_record_batch().to_pylist():
+                if row.get("Mesh3D:vertex_positions") is not None:
+                    got = np.asarray(row["Mesh3D:vertex_positions"], dtype=np.float64)
+                    assert np.abs(got - mesh.vertices_in_link()).max() < 1e-6  # float32 in the .rrd
+                    assert np.array_equal(np.asarray(row["Mesh3D:triangle_indices"]), mesh.triangles)
+                if row.get("CoordinateFrame:frame") is not None:
+                    assert row["CoordinateFrame:frame"] == [mesh.link]
+        assert rows[f"/{view3d.ENTITY_MESHES}/{mesh.link}"] >= 1
     assert rows[f"/{view3d.ENTITY_JOINTS}/elbow_joint"] >= 0.9 * 50 * 3.0
     # read back headlessly: each joint transform is the URDF joint's origin turned by the angle logged at its time
     from follow.geometry import quat_to_matrix
-    from follow.kinematics import UR5
 
     logged = [(round(rosmsg.stamp_of(m) * 1e9), np.asarray(m.position)) for _, _, _, m in iter_messages(run, {JOINTS_TOPIC})]
     t0_ns = logged[0][0]

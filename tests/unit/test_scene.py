@@ -334,7 +334,7 @@ def test_the_foxglove_layout_shows_the_scene_topics() -> None:
     assert three_d["followTf"] == scene.BASE_FRAME and three_d["scene"]["meshUpAxis"] == "z_up"
     (urdf_layer,) = [v for v in three_d["layers"].values() if v["layerId"] == "foxglove.Urdf"]
     assert urdf_layer["sourceType"] == "topic" and urdf_layer["topic"] == scene.ROBOT_DESCRIPTION_TOPIC
-    for topic in (scene.CLOUD_TOPIC, scene.TARGET_MARKER_TOPIC, scene.GOAL_MARKER_TOPIC):
+    for topic in (scene.CLOUD_TOPIC, scene.TARGET_MARKER_TOPIC, scene.GOAL_MARKER_TOPIC, scene.ROBOT_MESHES_TOPIC):
         assert three_d["topics"][topic]["visible"]
     plotted = {p["value"].split(".")[0] for k, v in panels.items() if k.startswith("Plot!") for p in v["paths"]}
     assert {TCP_TOPIC, "/follow/target"} <= plotted

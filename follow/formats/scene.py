@@ -207,29 +207,35 @@ def sphere_marker(ns: int, frame_id: str, namespace: str, p_m: FloatArray | None
         mesh_use_embedded_materials=False)
 
 
-def robot_meshes_msg(ns: int, link_meshes: Sequence[meshes.LinkMesh],
-                     rgba: tuple[float, float, float, float] = _MESH_RGBA) -> Any:
-    """foxglove_msgs/SceneUpdate: one entity per link (``id`` and ``frame_id`` the link, ``frame_locked`` so it
-    moves with ``/tf``, no lifetime), holding that link's mesh as an embedded binary glTF ``ModelPrimitive`` at the
-    mesh's pose in the link frame, drawn in ``rgba``; stamped ``ns``."""
-    t = rosmsg.typestore().types
-    vector3, point, quaternion = (t["geometry_msgs/msg/Vector3"], t["geometry_msgs/msg/Point"],
-                                  t["geometry_msgs/msg/Quaternion"])
-    color = t["foxglove_msgs/msg/Color"](r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
-    entities = []
+def robot_meshes_cdr(ns: int, link_meshes: Sequence[meshes.LinkMesh],
+                     rgba: tuple[float, float, float, float] = _MESH_RGBA) -> bytes:
+    """CDR of a foxglove_msgs/SceneUpdate (the bytes rosbags writes for it; written directly, as a run's scene is):
+    one entity per link (``id`` and ``frame_id`` the link, ``frame_locked`` so that it moves with ``/tf``, no
+    lifetime) holding that link's mesh as an embedded binary glTF ``ModelPrimitive`` at the mesh's pose in the link
+    frame, drawn in ``rgba``; stamped ``ns`` (int ns)."""
+    sec, nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+    out = _Cdr()
+    out.pack("I", 0)  # deletions
+    out.pack("I", len(link_meshes))
     for mesh in link_meshes:
+        out.pack("iI", sec, nanosec)  # timestamp
+        out.string(mesh.link)  # frame_id
+        out.string(mesh.link)  # id
+        out.pack("iI", 0, 0)  # lifetime: forever
+        out.pack("B", 1)  # frame_locked
+        for _ in range(8):  # metadata, arrows, cubes, spheres, cylinders, lines, triangles, texts: none
+            out.pack("I", 0)
+        out.pack("I", 1)  # models
         T = mesh.T_link_mesh
-        qx, qy, qz, qw = matrix_to_quat(T[:3, :3])
-        pose = t["geometry_msgs/msg/Pose"](position=point(x=float(T[0, 3]), y=float(T[1, 3]), z=float(T[2, 3])),
-                                           orientation=quaternion(x=qx, y=qy, z=qz, w=qw))
-        model = t["foxglove_msgs/msg/ModelPrimitive"](
-            pose=pose, scale=vector3(x=1.0, y=1.0, z=1.0), color=color, override_color=True, url="",
-            media_type=meshes.MESH_MEDIA_TYPE, data=np.frombuffer(mesh.glb, dtype=np.uint8))
-        entities.append(t["foxglove_msgs/msg/SceneEntity"](
-            timestamp=ros_time(ns), frame_id=mesh.link, id=mesh.link,
-            lifetime=t["builtin_interfaces/msg/Duration"](sec=0, nanosec=0), frame_locked=True, metadata=[],
-            arrows=[], cubes=[], spheres=[], cylinders=[], lines=[], triangles=[], texts=[], models=[model]))
-    return t[SCENE_UPDATE](deletions=[], entities=entities)
+        out.pack("7d", *(float(v) for v in T[:3, 3]), *matrix_to_quat(T[:3, :3]))  # pose
+        out.pack("3d", 1.0, 1.0, 1.0)  # scale
+        out.pack("4d", *rgba)  # color
+        out.pack("B", 1)  # override_color
+        out.string("")  # url
+        out.string(meshes.MESH_MEDIA_TYPE)
+        out.pack("I", len(mesh.glb))
+        out.buf += mesh.glb
+    return bytes(out.buf)
 
 
 def quat_mul(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
@@ -526,8 +532,7 @@ class SceneWriter:
         perception thread mid-run."""
         for typename in (STRING, TF_MESSAGE, POINT_CLOUD2, MARKER):
             rosmsg.msgdef(typename)
-        if self.link_meshes:
-            rosmsg.serialize(robot_meshes_msg(0, self.link_meshes), SCENE_UPDATE)
+        rosmsg.msgdef(SCENE_UPDATE)
         self._urdf_xml = urdf.urdf_xml(self.model)
         rosmsg.serialize(string_msg(""), STRING)
         rosmsg.serialize(tf_message([transform_stamped(0, "base_link", "base", np.eye(4))]), TF_MESSAGE)
@@ -567,7 +572,7 @@ class SceneWriter:
         self._emit(ROBOT_DESCRIPTION_TOPIC, STRING, string_msg(self._urdf_xml), ns)
         self._emit(TF_STATIC_TOPIC, TF_MESSAGE, tf_message(self._static_transforms()), ns)
         if self.link_meshes:
-            self._emit(ROBOT_MESHES_TOPIC, SCENE_UPDATE, robot_meshes_msg(ns, self.link_meshes), ns)
+            self._emit_cdr(ROBOT_MESHES_TOPIC, SCENE_UPDATE, robot_meshes_cdr(ns, self.link_meshes), ns)
 
     def joint_state(self, stamp: Stamp, q_rad: FloatArray) -> bool:
         """The arm's joints ``q_rad`` (6,) rad, UR order, at ``stamp``: a ``/tf`` of the six revolute joints, stamped

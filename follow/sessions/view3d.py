@@ -192,11 +192,9 @@ def view_3d(run_mcap: str | Path, rrd_path: str | Path | None = None, spawn: boo
 
 
 def _log_mesh(rr: Any, rec: Any, mesh: meshes.LinkMesh) -> None:
-    """One link's mesh, static, in the link's frame (vertex normals from trimesh, for shading)."""
-    import trimesh
-
+    """One link's mesh, static, in the link's frame (with vertex normals, for shading)."""
     vertices = mesh.vertices_in_link()
-    normals = trimesh.Trimesh(vertices=vertices, faces=mesh.triangles, process=False).vertex_normals
+    normals = meshes.vertex_normals(vertices, mesh.triangles)
     entity = f"{ENTITY_MESHES}/{mesh.link}"
     rec.log(entity, rr.CoordinateFrame(mesh.link), static=True)
     rec.log(entity, rr.Mesh3D(vertex_positions=vertices, triangle_indices=mesh.triangles, vertex_normals=normals,

@@ -16,7 +16,8 @@ every vertex lands where ROS-Industrial's URDF puts it at random joints (so a me
 How viewers get them (:data:`MESH_MEDIA_TYPE`): the scene writer embeds each link's mesh as binary glTF in a
 ``foxglove_msgs/msg/SceneUpdate`` on ``/follow/robot_meshes`` (:mod:`follow.formats.foxglove_msgs`), attached to
 the link's frame, so Foxglove (desktop and web) draws them from the file alone, offline, moved by ``/tf``; the
-Rerun view (:mod:`follow.sessions.view3d`) reads the same messages back into ``Mesh3D``. glTF is y-up by its
+Rerun view (:mod:`follow.sessions.view3d`) logs the same meshes, read from the installed package, as ``Mesh3D``
+(it builds the arm from the model, as it builds the URDF). glTF is y-up by its
 specification and Foxglove turns every glTF model +90° about x into its z-up world, so the vertices are stored
 turned −90° about x (:func:`to_gltf_axes`); STL would depend on a viewer setting (Foxglove's "mesh up axis").
 

@@ -204,20 +204,20 @@ def ur_description_link_offsets(model: URModel, path: Path) -> dict[str, FloatAr
     zero = np.zeros(6)
     out = {}
     for link in _MESH_STEMS:
-        ours = urdf.chain_transform(model, zero, link, root=urdf.ROOT_LINK) if link != urdf.ROOT_LINK else np.eye(4)
-        out[link] = np.linalg.inv(ours) @ theirs.get(link, np.eye(4))
+        ours = urdf.chain_transform(model, zero, link, root=urdf.ROOT_LINK)
+        out[link] = np.linalg.inv(ours) @ theirs.get(link, np.eye(4))  # the root link is no joint's child
     return out
 
 
 @functools.lru_cache(maxsize=8)
-def _link_meshes(name: str, model: URModel) -> tuple[LinkMesh, ...]:
+def _link_meshes(model: URModel) -> tuple[LinkMesh, ...]:
     path = ur_description_urdf(model)
     if path is None:
         return ()
     offsets = ur_description_link_offsets(model, path)
     out = []
     for link, stem in _MESH_STEMS.items():
-        source = path.parent.parent / "meshes" / name.lower() / "collision" / f"{stem}.stl"
+        source = path.parent.parent / "meshes" / model.name.lower() / "collision" / f"{stem}.stl"
         vertices, triangles = read_stl(source)
         out.append(LinkMesh(link, offsets[link], vertices, triangles, source, gltf_binary(vertices, triangles)))
     return tuple(out)
@@ -226,4 +226,4 @@ def _link_meshes(name: str, model: URModel) -> tuple[LinkMesh, ...]:
 def link_meshes(model: URModel) -> tuple[LinkMesh, ...]:
     """The meshes of ``model``'s links (:data:`MODELS_WITH_MESHES`), base first; () when it has none here (an
     e-Series arm, or example-robot-data not installed: the primitive model is then all there is)."""
-    return _link_meshes(model.name, model)
+    return _link_meshes(model)

@@ -12,6 +12,7 @@ import os
 import shutil
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -53,18 +54,24 @@ await handle.close();
 """
 
 
+def _node_json(name: str, script_text: str, run: Path) -> Any:
+    """Run ``script_text`` under node on ``run`` (written beside node_modules, so node resolves the packages) and
+    parse what it prints."""
+    script = Path(MODULES) / name
+    script.write_text(script_text)
+    try:
+        out = subprocess.run(["node", str(script), str(run)], capture_output=True, text=True, timeout=120, check=True)
+    finally:
+        script.unlink(missing_ok=True)
+    return json.loads(out.stdout)
+
+
 @pytest.mark.skipif(not MODULES or shutil.which("node") is None,
                     reason="set FOLLOW_FOXGLOVE_NODE_MODULES to a folder with Foxglove's npm readers (and have node)")
 def test_foxglove_readers_decode_every_message_of_a_scene_run(short_recording: Path, tmp_path: Path) -> None:
     run = tmp_path / "run.mcap"
     run_cli("replay", str(short_recording), "--profile", "robust", "-o", str(run))
-    script = Path(MODULES) / "follow_check_run.mjs"  # beside node_modules, so node resolves the packages
-    script.write_text(CHECK)
-    try:
-        out = subprocess.run(["node", str(script), str(run)], capture_output=True, text=True, timeout=120, check=True)
-    finally:
-        script.unlink(missing_ok=True)
-    result = json.loads(out.stdout)
+    result = _node_json("follow_check_run.mjs", CHECK, run)
     assert result["counts"] == index_mcap(run).counts  # every message of every topic decoded
     assert result["tf"][0] == "shoulder_link" and result["tcp"] == "base"
 
@@ -107,13 +114,7 @@ await handle.close();
 def test_the_embedded_meshes_load_in_foxgloves_gltf_loader_upright(short_recording: Path, tmp_path: Path) -> None:
     run = tmp_path / "run.mcap"
     run_cli("replay", str(short_recording), "--profile", "robust", "-o", str(run))
-    script = Path(MODULES) / "follow_check_meshes.mjs"
-    script.write_text(MESH_CHECK)
-    try:
-        out = subprocess.run(["node", str(script), str(run)], capture_output=True, text=True, timeout=120, check=True)
-    finally:
-        script.unlink(missing_ok=True)
-    loaded = json.loads(out.stdout)
+    loaded = _node_json("follow_check_meshes.mjs", MESH_CHECK, run)
     want = meshes.link_meshes(UR5)
     assert list(loaded) == [m.link for m in want]
     for mesh in want:

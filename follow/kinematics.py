@@ -65,21 +65,24 @@ _TOL_ELBOW = 1e-10  # cos q3 beyond ±1 by less than this is the straight (or fo
 
 # ---------------------------------------------------------------- kernels (numba)
 @numba.njit(cache=True)
-def _dh_link(theta: float, d: float, a: float, alpha: float) -> FloatArray:  # pragma: no cover
-    """One link's transform A = Rz(θ) Tz(d) Tx(a) Rx(α)."""
+def _chain_link(T: FloatArray, theta: float, d: float, a: float, alpha: float) -> None:  # pragma: no cover
+    """``T ← T · A`` in place, ``A = Rz(θ) Tz(d) Tx(a) Rx(α)`` written out: no temporary and no
+    BLAS call, so the kernels that chain six links cost well under a microsecond inside compiled code."""
     ct, st = math.cos(theta), math.sin(theta)
     ca, sa = math.cos(alpha), math.sin(alpha)
-    return np.array([[ct, -st * ca, st * sa, a * ct],
-                     [st, ct * ca, -ct * sa, a * st],
-                     [0.0, sa, ca, d],
-                     [0.0, 0.0, 0.0, 1.0]])
+    for r in range(3):
+        t0, t1, t2 = T[r, 0], T[r, 1], T[r, 2]
+        T[r, 0] = t0 * ct + t1 * st
+        T[r, 1] = (t1 * ct - t0 * st) * ca + t2 * sa
+        T[r, 2] = (t0 * st - t1 * ct) * sa + t2 * ca
+        T[r, 3] = T[r, 3] + (t0 * ct + t1 * st) * a + t2 * d
 
 
 @numba.njit(cache=True)
 def _fk_kernel(d: FloatArray, a: FloatArray, alpha: FloatArray, q: FloatArray) -> FloatArray:  # pragma: no cover
     T = np.eye(4)
     for i in range(6):
-        T = T @ _dh_link(q[i], d[i], a[i], alpha[i])
+        _chain_link(T, q[i], d[i], a[i], alpha[i])
     return T
 
 
@@ -90,7 +93,7 @@ def _jacobian_kernel(d: FloatArray, a: FloatArray, alpha: FloatArray, q: FloatAr
     T = np.eye(4)
     axes[0, 2] = 1.0
     for i in range(6):
-        T = T @ _dh_link(q[i], d[i], a[i], alpha[i])
+        _chain_link(T, q[i], d[i], a[i], alpha[i])
         origins[i + 1] = T[:3, 3]
         axes[i + 1] = T[:3, 2]
     J = np.zeros((6, 6))

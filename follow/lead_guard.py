@@ -197,14 +197,30 @@ class LeadGuard:
         when a command reaches the law; over the period it then holds, the arm moves up to cap × period further)."""
         return max((1.0 - LEAD_MARGIN) * self.params.lookahead_s - self.dt_s, 0.1 * self.params.lookahead_s)
 
+    @property
+    def history(self) -> FloatArray:
+        """The ring of commands sent (rows, 6), rad, for :func:`_assess` (oldest overwritten first)."""
+        return self._history
+
+    @property
+    def joint_bound(self) -> FloatArray:
+        """The per-joint lead bound (6,), rad: the horizon times the joint speed limits."""
+        return self._joint_bound
+
+    def kernel_params(self) -> FloatArray:
+        """The packed parameters of :func:`_assess` for this cycle (the ring's head and the commands in transit
+        filled in); the envelope's compiled cycle calls the guard's kernels with them."""
+        packed = self._packed
+        packed[10], packed[11] = self._head, self.transit_cycles
+        return packed
+
     def speed_scale(self, q_command_rad: FloatArray, q_measured_rad: FloatArray,
                     qd_measured_rad_s: FloatArray) -> LeadAssessment:
         """The current command against the arm predicted from its measured joints (6,) rad and speeds (6,) rad/s."""
-        packed = self._packed
-        packed[10], packed[11] = self._head, self.transit_cycles
         scale, q_p, J_p, v_meas, bound, governed = _assess(
             np.asarray(q_command_rad, dtype=np.float64), np.asarray(q_measured_rad, dtype=np.float64),
-            np.asarray(qd_measured_rad_s, dtype=np.float64), self._history, self._dh, self.v_max_rad_s, packed)
+            np.asarray(qd_measured_rad_s, dtype=np.float64), self._history, self._dh, self.v_max_rad_s,
+            self.kernel_params())
         return LeadAssessment(float(scale), q_p, J_p, float(v_meas), float(bound), bool(governed))
 
     def limit(self, q_command_rad: FloatArray, view: LeadAssessment) -> LeadDecision:

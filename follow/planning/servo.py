@@ -11,12 +11,14 @@ and ``max_jerk_rad_s3``.
 from __future__ import annotations
 
 import logging
+import math
 
+import numba
 import numpy as np
-from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError
+from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
 
 from follow.frames import FloatArray
-from follow.kinematics import URModel
+from follow.kinematics import URModel, _jacobian_kernel
 from follow.profile import PlannerConfig, RobotConfig, SafetyConfig
 from follow.safety import joint_speed_limits, model_with_robot_limits
 
@@ -26,13 +28,47 @@ _LIMIT_HEADROOM = 0.98  # stay just inside the envelope's limits, so it never ha
 _TCP_HEADROOM = 0.95  # likewise for the TCP speed cap
 _MIN_SPEED_FRACTION = 0.02  # per-joint speed limits never drop below this fraction (ruckig needs > 0)
 _MAX_GOAL_GAP_S = 0.25  # goals further apart than this give no velocity estimate
+_STEPPED = (Result.Working, Result.Finished)
+
+
+@numba.njit(cache=True)
+def _speed_limits(q_target: FloatArray, v_target: FloatArray, q: FloatArray, v_max: FloatArray, dh: FloatArray,
+                  max_tcp_speed: float) -> FloatArray:  # pragma: no cover
+    """Ruckig's joint speed limits for this cycle (rad/s): moving synchronously from ``q`` toward ``q_target`` at them
+    gives at most ``max_tcp_speed`` (m/s, so the envelope need not clamp), never above ``v_max``, never below
+    :data:`_MIN_SPEED_FRACTION` of it, and never below the target's own speed ``v_target`` (with 0.1 % to spare).
+    ``dh``: rows d, a, alpha of the model (m, m, rad)."""
+    n = q.shape[0]
+    d = q_target - q
+    span = 0.0
+    for i in range(n):
+        span = max(span, abs(d[i]) / v_max[i])
+    limits = v_max.copy()
+    if span > 1e-9:
+        v_dir = d / span  # the fastest synchronous joint velocity toward the target
+        J = _jacobian_kernel(dh[0], dh[1], dh[2], q)
+        v_tcp2 = 0.0
+        for r in range(3):
+            lin = 0.0
+            for k in range(n):
+                lin += J[r, k] * v_dir[k]
+            v_tcp2 += lin * lin
+        v_tcp = math.sqrt(v_tcp2)
+        scale = min(1.0, max_tcp_speed / v_tcp) if v_tcp > 0.0 else 1.0
+        for i in range(n):
+            limits[i] = max(abs(v_dir[i]) * scale, _MIN_SPEED_FRACTION * v_max[i])
+    for i in range(n):
+        limits[i] = max(limits[i], abs(v_target[i]) * 1.001)
+    return limits
 
 
 class ServoPlanner:
     """Ruckig toward the latest goal every cycle.
 
     Attributes:
-        rejected_goals: goals with no IK inside the joint limits (or not finite); ruckig_errors: failed updates.
+        rejected_goals: goals with no IK inside the joint limits (or not finite); ruckig_errors: failed updates
+        (the setpoint held); unsynchronised_steps: updates that ruckig could only compute without time
+        synchronisation of the joints.
     """
 
     def __init__(self, config: PlannerConfig, model: URModel, robot: RobotConfig, safety: SafetyConfig) -> None:
@@ -46,6 +82,7 @@ class ServoPlanner:
         self.max_tcp_speed_m_s = safety.max_tcp_speed_m_s * _TCP_HEADROOM
         self.rejected_goals = 0
         self.ruckig_errors = 0
+        self.unsynchronised_steps = 0
         self._otg = Ruckig(6, self.dt_s)
         self._inp = InputParameter(6)
         self._out = OutputParameter(6)
@@ -56,6 +93,7 @@ class ServoPlanner:
         self._v_goal = np.zeros(6)
         self._t_goal_s: float | None = None
         self._q = np.zeros(6)
+        self._dh = np.array([self.model._d, self.model._a, self.model._alpha], dtype=np.float64)
 
     def reset(self, q_rad: FloatArray, t_s: float) -> None:
         """Start at rest at ``q_rad``."""
@@ -98,19 +136,6 @@ class ServoPlanner:
             return self._q_goal + self._v_goal * self.config.goal_extrapolation_s, np.zeros(6)
         return self._q_goal + self._v_goal * max(age, 0.0), self._v_goal
 
-    def _speed_limits(self, q_target: FloatArray) -> FloatArray:
-        """Joint speed limits for this cycle: moving synchronously toward the target at them gives at most the
-        TCP speed cap (so the envelope need not clamp), and never above the joint limits."""
-        d = q_target - self._q
-        span = float(np.max(np.abs(d) / self.v_max_rad_s))
-        if span <= 1e-9:
-            return self.v_max_rad_s
-        v_dir = d / span  # the fastest synchronous joint velocity toward the target
-        v_tcp = float(np.linalg.norm(self.model.jacobian(self._q)[:3] @ v_dir))
-        scale = min(1.0, self.max_tcp_speed_m_s / v_tcp) if v_tcp > 0.0 else 1.0
-        limits: FloatArray = np.maximum(np.abs(v_dir) * scale, _MIN_SPEED_FRACTION * self.v_max_rad_s)
-        return limits
-
     def _step(self) -> Result:
         try:
             return self._otg.update(self._inp, self._out)
@@ -122,14 +147,21 @@ class ServoPlanner:
         """One ruckig step toward the target, rad."""
         q_t, v_t = self._target(t_s)
         inp, out = self._inp, self._out
-        inp.max_velocity = np.maximum(self._speed_limits(q_t), np.abs(v_t) * 1.001).tolist()
+        inp.max_velocity = _speed_limits(q_t, v_t, self._q, self.v_max_rad_s, self._dh, self.max_tcp_speed_m_s).tolist()
         inp.target_position = q_t.tolist()
         inp.target_velocity = v_t.tolist()
         result = self._step()
-        if result not in (Result.Working, Result.Finished) and v_t.any():
+        if result not in _STEPPED and v_t.any():
             inp.target_velocity = [0.0] * 6
             result = self._step()
-        if result not in (Result.Working, Result.Finished):
+        if result not in _STEPPED:
+            # ruckig 0.19 can fail to time-synchronise a joint whose offset is a few ulp (its "error in step 2"); the
+            # same input fails every cycle, so the arm would hold for good: step this cycle unsynchronised instead
+            self.unsynchronised_steps += 1
+            inp.synchronization = Synchronization.No
+            result = self._step()
+            inp.synchronization = Synchronization.Time
+        if result not in _STEPPED:
             self.ruckig_errors += 1
             log.debug("ruckig update failed (%s) at t=%.3f s; holding", result, t_s)
             return self._q.copy()

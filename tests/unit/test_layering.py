@@ -15,6 +15,7 @@ LAYERS: dict[str, int] = {
     "follow": 0, "follow.errors": 0, "follow.frames": 0, "follow.profile": 0,
     # the pure core: numpy and the field libraries only
     "follow.perception": 1, "follow.kinematics": 1, "follow.mapping": 1, "follow.safety": 1, "follow.evaluate": 1,
+    "follow.safety_kernels": 1,
     "follow.smoothing": 1, "follow.servoj": 1, "follow.latency": 1, "follow.lead_guard": 1, "follow.geometry": 1,
     "follow.profile_docs": 1,
     "follow.planning": 2,

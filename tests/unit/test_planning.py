@@ -158,6 +158,35 @@ def test_unreachable_goals_keep_the_last_good_one() -> None:
         assert planner.rejected_goals == 2  # type: ignore[attr-defined]
 
 
+def test_servo_steps_past_a_state_ruckig_cannot_time_synchronise() -> None:
+    """A state recorded from this planner (joint 5 at rest, its target 9e-16 rad away) on which ruckig 0.19's time
+    synchronisation fails on every call ("error in step 2"): the planner steps it unsynchronised and moves on to the
+    goal instead of holding there for good."""
+    from follow.planning.servo import ServoPlanner
+
+    planner = make_planner(PlannerConfig(type="servo"), UR5, ROBOT, SAFETY)
+    assert isinstance(planner, ServoPlanner)
+    q = [0.5557841891937311, -1.6228320242999936, 1.6214160696229858, -1.5694150215344926, -1.5707963267948966,
+         0.032185413595432116]
+    goal = np.array([0.5560066757967078, -1.623054510343973, 1.6215753817835898, -1.569317198234513,
+                     -1.5707963267948957, 0.03240790019840897])
+    planner.reset(np.array(q), 0.0)
+    planner._inp.current_velocity = [0.028136716492694447, -0.028136669363208085, 0.02267577558123521,
+                                     0.006163444540100329, 0.0, 0.028136716492693406]
+    planner._inp.current_acceleration = [-2.3722022044720994, 2.3722002177431296, -2.1361229783653783, 0.0, 0.0,
+                                         -2.372202204472056]
+    planner.set_goal(UR5.fk(goal), 0.0)
+    assert np.allclose(planner._q_goal, goal, atol=1e-12)
+    planner._q_goal = goal  # the recorded target, to the last bit
+    first = planner.update(np.array(q), DT)
+    assert planner.unsynchronised_steps == 1 and planner.ruckig_errors == 0
+    assert not np.array_equal(first, q)  # it moved
+    for k in range(2, 500):
+        last = planner.update(first, k * DT)
+    assert np.allclose(last, goal, atol=1e-9)
+    assert planner.ruckig_errors == 0
+
+
 def test_make_planner_rejects_unknown_types() -> None:
     bad = PlannerConfig.__new__(PlannerConfig)
     object.__setattr__(bad, "type", "teleport")

@@ -19,9 +19,10 @@ Who computes what (``bench/planning.py`` measures each against its alternatives 
   4.1 µs (FK) and 4.6 µs (Jacobian) for our numba kernels.
 - The closed-form IK (all 8 branches, joint limits, nearest branch) and the condition number are our numba kernels
   (``cache=True``: compiled once per machine, then loaded); pinocchio has no closed-form IK for this arm.
-- The numba FK and Jacobian kernels (:func:`fk_numba`, :func:`jacobian_numba`) are no longer on any run-time path —
-  no nopython code calls them. They stay as the independent implementation of the DH product that the tests
-  compare pinocchio against and that the bench times.
+- The numba FK and Jacobian kernels (``_fk_kernel``, ``_jacobian_kernel``; :func:`fk_numba`, :func:`jacobian_numba`
+  from Python) are what compiled code calls: the safety envelope's cycle (:mod:`follow.safety_kernels`), the lead
+  guard and the servo planner's speed limits, where a call into pinocchio is not possible. From Python, pinocchio
+  stays the faster call; the tests hold the two to each other (1e-12).
 
 Concurrency. The module's models (:data:`UR5`, …) are shared by the perception and control threads and copied into
 spawned processes. The pinocchio ``Model`` is read-only and shared; a pinocchio ``Data`` is mutable scratch, so no

@@ -12,6 +12,11 @@ with the frames perception kept out of
 those the camera delivered (the loop must leave perception the camera's rate on 2 cores; target: the loop ≤ 0.3 of a
 core at 500 Hz).
 
+The loop's own share is set apart from its robot client's in the same run: a last loop process drives the fake
+controller through ur_rtde for as long with stand-ins that compute nothing (hold the start joints), so its CPU share
+is what ur_rtde's threads and calls and the 500 Hz sleep cost on this machine; the difference to the loop process
+above is the planner and envelope's.
+
 The floor of the machine is measured in the same run: ``cyclictest`` (rt-tests, C, SCHED_FIFO 99, memory locked,
 CPU latency 0 µs) wakes every 2 ms alongside each case and counts its own wake-ups later than one period — cycles
 no loop on this machine could have kept — and a last row runs it alone on the idle machine. (``apt-get install
@@ -37,7 +42,7 @@ from rich.table import Table
 from follow.errors import FollowError
 from follow.live.session import LiveSummary, run_live, summary_of
 from follow.profile import load_profile
-from tests.fake_ur.harness import FakeUR
+from tests.fake_ur.harness import FakeUR, offset_planner, pass_envelope
 
 HOSTS = ("127.0.0.21", "127.0.0.22", "127.0.0.23")
 
@@ -157,6 +162,30 @@ def run_case(case: Case, seconds: float, host: str) -> Row:
     return Row(case, summary, ended, steal_ms() - steal0, floor, fake_share)
 
 
+def client_floor_share(seconds: float, host: str) -> float:
+    """The CPU share (cores) of a loop process that drives the fake controller through ur_rtde for ``seconds`` with
+    stand-ins that compute nothing: ur_rtde's threads and calls plus the 500 Hz sleep, without our planner and
+    envelope."""
+    import functools
+
+    from follow.live.control import ControlLoop, LoopSpec
+    from follow.live.loop import open_live_robot
+
+    profile = load_profile("robust", ["robot.type=rtde", f"robot.host={host}", "robot.rtde_data_timeout_s=0.1"])
+    spec = LoopSpec(robot_factory=functools.partial(open_live_robot, profile.robot),
+                    planner_factory=functools.partial(offset_planner, (0.0,) * 6, 1.0),
+                    envelope_factory=functools.partial(pass_envelope, None), max_s=seconds)
+    with FakeUR(host):
+        loop = ControlLoop(spec)
+        loop.start()
+        while loop.poll() is None:
+            time.sleep(0.05)
+            loop.drain()
+        result = loop.stop()
+    result.raise_for_error()
+    return result.cpu_share
+
+
 def main(argv: list[str] | None = None) -> None:
     """Print the live-loop timing table."""
     ap = argparse.ArgumentParser(prog="python -m bench.live")
@@ -196,6 +225,8 @@ def main(argv: list[str] | None = None) -> None:
                       f"{latency.p99_ms:.2f}" if latency else "—",
                       f"{s.stop_latency_ms:.3f}" if s.stop_latency_ms is not None else "—", f"{r.steal_ms:.0f}",
                       _floor_text(r.floor))
+    console.print("[bench.live] the robot client's floor: a loop process with stand-ins, ur_rtde, fake UR ...")
+    client_floor = client_floor_share(seconds, HOSTS[1])
     console.print("[bench.live] cyclictest alone on the idle machine ...")
     idle = CyclicTest()
     time.sleep(seconds)
@@ -215,6 +246,10 @@ def main(argv: list[str] | None = None) -> None:
     console.print(f"machine floor, cyclictest alone on the idle machine: {_floor_text(idle_floor)}", soft_wrap=True)
     by = {r.case.name: r.summary for r in rows}
     proc, thread = by.get(cases[1].name), by.get(cases[2].name)
+    if proc is not None:
+        console.print(f"the loop's process with ur_rtde: {proc.loop_cpu_share:.2f} of a core; the robot client's floor "
+                      f"in the same run (stand-ins computing nothing): {client_floor:.2f}; planner + envelope: "
+                      f"{proc.loop_cpu_share - client_floor:.2f}", soft_wrap=True)
     if proc is not None and thread is not None and proc.jitter_p99_ms > 0:
         console.print(f"thread / process p99 |jitter| ratio: {thread.jitter_p99_ms / proc.jitter_p99_ms:.1f}×")
 

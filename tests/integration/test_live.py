@@ -163,6 +163,8 @@ FAULTS = [
     ("stall", "no RTDE data from the robot at"),
 ]
 
+NATIVE_CRASHES = ("SIGSEGV", "SIGABRT")  # how ur_rtde's crash after a dropped link ends the loop process
+
 
 @pytest.mark.parametrize(("kind", "message"), FAULTS, ids=[f[0] for f in FAULTS])
 def test_fault_stops_cleanly_with_one_line(tmp_path: Path, kind: str, message: str) -> None:
@@ -184,9 +186,10 @@ def test_fault_stops_cleanly_with_one_line(tmp_path: Path, kind: str, message: s
     assert result.returncode == 1, result.stderr
     line = _one_line(result.stderr)
     assert "fault" in events
-    if kind == "drop" and "the control loop process died (SIGSEGV)" in line:
-        # ur_rtde 1.6.5 can crash when a call races its own reconnect (see test_rtde's dropped-link test): the
-        # session still ends in one line and exit 1, the arm at rest, the run readable up to the crash
+    if kind == "drop" and any(f"the control loop process died ({sig})" in line for sig in NATIVE_CRASHES):
+        # ur_rtde 1.6.5 can crash when a call races its own reconnect (see test_rtde's dropped-link test): a
+        # segmentation fault, or an abort (seen once in 10 runs beside a busy core): the session still ends in one
+        # line and exit 1, the arm at rest, the run readable up to the crash
         warnings.warn(f"ur_rtde crashed in the loop process after the link dropped: {line}", stacklevel=1)
         assert line.startswith("error: ") and " — " in line
         assert state["mode"] in ("halt", "stop") or max(abs(v) for v in state["qd_rad_s"]) < 1e-3, state

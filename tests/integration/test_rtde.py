@@ -210,7 +210,7 @@ def _arm_comes_to_rest(fake: FakeUR) -> None:
 
 def test_a_dropped_link_is_detected_nothing_more_is_sent_and_the_arm_stops(fake: FakeUR) -> None:
     """The link drops while servoing: the client reports it in one line and sends nothing over it (no stop), and
-    the controller's watchdog brings the arm to rest. Run in a child process: ur_rtde 1.6.5 can crash (SIGSEGV)
+    the controller's watchdog brings the arm to rest. Run in a child process: ur_rtde 1.6.5 can crash (SIGSEGV, or SIGABRT)
     when a command races its own reconnect (2 of about 25 runs under load before the link check in
     ``command``); a crash is accepted only after the drop, and the arm must come to rest either way — in
     ``follow follow`` the client lives in the loop process, so the session survives (test_live's drop case)."""
@@ -224,8 +224,9 @@ def test_a_dropped_link_is_detected_nothing_more_is_sent_and_the_arm_stops(fake:
     finally:
         if child.poll() is None:
             child.kill()
-    if child.returncode == -signal.SIGSEGV:  # ur_rtde's crash, after the drop: say so in the test report
-        warnings.warn(f"ur_rtde crashed (SIGSEGV) after the link dropped: {err.strip()[-300:]}", stacklevel=1)
+    if child.returncode in (-signal.SIGSEGV, -signal.SIGABRT):  # ur_rtde's crash, after the drop: say so
+        name = signal.Signals(-child.returncode).name
+        warnings.warn(f"ur_rtde crashed ({name}) after the link dropped: {err.strip()[-300:]}", stacklevel=1)
     else:
         assert child.returncode == 0, err
         result = json.loads(next(line for line in out.splitlines() if line.startswith("RESULT "))[len("RESULT "):])

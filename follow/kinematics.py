@@ -351,6 +351,7 @@ class URModel:
     _alpha: FloatArray = field(init=False, repr=False, compare=False)
     _lo: FloatArray = field(init=False, repr=False, compare=False)
     _hi: FloatArray = field(init=False, repr=False, compare=False)
+    _dh: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for attr, src in (("_d", self.d_m), ("_a", self.a_m), ("_alpha", self.alpha_rad),
@@ -361,6 +362,9 @@ class URModel:
                                   "give one value per joint")
             arr.setflags(write=False)
             object.__setattr__(self, attr, arr)
+        dh = np.array([self._d, self._a, self._alpha])
+        dh.setflags(write=False)
+        object.__setattr__(self, "_dh", dh)
 
     def __reduce__(self) -> tuple[type[URModel], tuple[Any, ...]]:
         """Pickle as the constructor's arguments: the pinocchio objects stay behind and are rebuilt on first use."""
@@ -373,6 +377,12 @@ class URModel:
         if kin is None:
             kin = self.__dict__.setdefault("_pin", _PinocchioKinematics(*self.to_pinocchio()))
         return kin
+
+    @property
+    def dh_table(self) -> FloatArray:
+        """The DH table as rows d (m), a (m), alpha (rad), shape (3, 6), read-only: what the compiled kernels that
+        call ``_fk_kernel`` / ``_jacobian_kernel`` take (``dh[0], dh[1], dh[2]``)."""
+        return self._dh
 
     @property
     def q_min(self) -> FloatArray:

@@ -163,7 +163,7 @@ class LeadGuard:
         self._head = 0
         self.transport_s = DEFAULT_TRANSPORT_DELAY_S
         p = self.params
-        self._dh = np.array([model._d, model._a, model._alpha], dtype=np.float64)
+        self._dh = model.dh_table
         self._packed = np.array([p.gain, p.lookahead_s, self.h_s, self.n_sub, p.max_speed_rad_s, p.max_accel_rad_s2,
                                  self.horizon_s, self.cap_m_s, GOVERN_FROM, SOFT_FROM, 0.0, 0.0])
         self._joint_bound = self.horizon_s * self.v_max_rad_s

@@ -126,30 +126,6 @@ def tcp_path_deviation_bound_m(levers_m: FloatArray, dq_rad: FloatArray, jacobia
     return float(kernels.path_bound(dq, lever))
 
 
-_compiled = [False]
-
-
-def warm_up() -> None:
-    """Compile (or load from numba's cache) the envelope's kernel now, so that no JIT time lands in a control cycle;
-    every :class:`SafetyEnvelope` calls it when it is built (one cycle on a UR5 at rest, with a measurement)."""
-    if not _compiled[0]:
-        from follow.kinematics import UR5
-
-        cfg = np.zeros(kernels.CFG_SIZE)
-        cfg[kernels.C_Q_LO:kernels.C_Q_HI + 6] = np.repeat([-6.0, 6.0], 6)
-        cfg[kernels.C_QH_LO:kernels.C_QH_HI + 6] = np.repeat([-6.2, 6.2], 6)
-        cfg[kernels.C_V_MAX:kernels.C_LEVER + 6] = 1.0
-        cfg[kernels.C_BOX_LO:kernels.C_IN_HI + 3] = np.tile(np.repeat([-1.0, 1.0], 3), 2)
-        cfg[kernels.C_A_MAX:] = (10.0, 0.002, 0.1, 0.25, 17.0, 30.0)
-        dh = np.array([UR5._d, UR5._a, UR5._alpha])
-        z = np.zeros(6)
-        kernels.filter_cycle(cfg, dh, np.zeros(kernels.ST_SIZE), z, 0.0, 0.0, z, z, True, np.zeros((2, 6)),
-                             np.array([2000.0, 0.03, 0.002, 1, 3.0, 40.0, 0.027, 0.25, 0.98, 0.85, 0, 0]),
-                             np.ones(6), np.zeros(kernels.MAX_EVENTS, dtype=np.int64),
-                             np.zeros(len(EVENT_KINDS), dtype=np.int64), np.zeros(kernels.INFO_SIZE))
-        _compiled[0] = True
-
-
 def joint_limits(robot: RobotConfig, model: URModel) -> tuple[FloatArray, FloatArray]:
     """Joint position limits (rad): the profile's ``q_min_deg`` / ``q_max_deg`` where given, else the model's."""
     lo = np.radians(robot.q_min_deg) if robot.q_min_deg is not None else model.q_min.copy()
@@ -190,7 +166,6 @@ class SafetyEnvelope:
     """
 
     def __init__(self, config: SafetyConfig, robot: RobotConfig, model: URModel) -> None:
-        warm_up()
         self.config = config
         self.robot = robot
         self.model = model_with_robot_limits(robot, model)
@@ -228,13 +203,14 @@ class SafetyEnvelope:
             self._cfg[offset:offset + len(values)] = values
         self._cfg[k.C_A_MAX:] = (self.a_max_rad_s2, self.dt_s, config.stale_target_s, config.max_tcp_speed_m_s,
                                  config.singularity_slow_from, config.singularity_halt_at)
-        self._dh = np.array([self.model._d, self.model._a, self.model._alpha], dtype=np.float64)
+        self._dh = self.model.dh_table
         self._st = np.zeros(k.ST_SIZE)
         self._hits = np.zeros(len(EVENT_KINDS), dtype=np.int64)
         self._counts = EventCounts(self._hits)
         self._order = np.zeros(k.MAX_EVENTS, dtype=np.int64)
         self._info = np.zeros(k.INFO_SIZE)
         self._no_measurement = np.zeros(6)
+        self._compile_cycle()
 
     # ------------------------------------------------------------ state
     @property
@@ -279,6 +255,15 @@ class SafetyEnvelope:
         self._refresh_delay()
         self.lead_guard.set_command_to_motion_s(self._delay_in_use_s)
         self._ready = True
+
+    def _compile_cycle(self) -> None:
+        """Compile (or load from numba's cache) the cycle now, so that no JIT time lands in a control cycle: one cycle
+        on scratch copies of this envelope's own arrays (from rest at q = 0, with a measurement)."""
+        guard = self.lead_guard
+        z = np.zeros(6)
+        kernels.filter_cycle(self._cfg, self._dh, self._st.copy(), z, 0.0, 0.0, z, z, True, guard.history.copy(),
+                             guard.kernel_params().copy(), guard.joint_bound, self._order.copy(), self._hits.copy(),
+                             self._info.copy())
 
     # ------------------------------------------------------------ the filter
     def filter(self, q_setpoint_rad: FloatArray, t_s: float, last_target_t_s: float | None,

@@ -93,7 +93,6 @@ class ServoPlanner:
         self._v_goal = np.zeros(6)
         self._t_goal_s: float | None = None
         self._q = np.zeros(6)
-        self._dh = np.array([self.model._d, self.model._a, self.model._alpha], dtype=np.float64)
 
     def reset(self, q_rad: FloatArray, t_s: float) -> None:
         """Start at rest at ``q_rad``."""
@@ -147,7 +146,8 @@ class ServoPlanner:
         """One ruckig step toward the target, rad."""
         q_t, v_t = self._target(t_s)
         inp, out = self._inp, self._out
-        inp.max_velocity = _speed_limits(q_t, v_t, self._q, self.v_max_rad_s, self._dh, self.max_tcp_speed_m_s).tolist()
+        inp.max_velocity = _speed_limits(q_t, v_t, self._q, self.v_max_rad_s, self.model.dh_table,
+                                          self.max_tcp_speed_m_s).tolist()
         inp.target_position = q_t.tolist()
         inp.target_velocity = v_t.tolist()
         result = self._step()

@@ -5,11 +5,11 @@ order; a table of where each row of cubes starts lets searches skip empty rows).
 the 3×3×3 block around a cube is gathered once and shared by every point in it. A point's k + 1 nearest (itself
 included) are proven to lie in the block when at least k + 1 block points lie within the point's distance to the block's
 boundary; then they are picked by a threshold (guessed from the previous point, corrected by counting passes — secant
-steps, bisection when one overshoots — that vectorize), copied out of the block, and their mean taken from the sum of
-all the candidates' square roots less the few largest. The points the block cannot prove (sparse parts, outliers, a few
-per cent) are searched after all the others, in the rows of cubes that meet a ball around them, widened until it holds
-k + 1 points; a point found on the way whose own k + 1 nearest are known bounds the radius (they all lie within the
-distance to it plus its radius).
+steps, bisection when one overshoots — that vectorize), left-packed out of the block (:mod:`follow.perception.simd`),
+and their mean taken from the sum of all the candidates' square roots less the few largest. The points the block
+cannot prove (sparse parts, outliers, a few per cent) are searched after all the others, in the rows of cubes that
+meet a ball around them, widened until it holds k + 1 points; a point found on the way whose own k + 1 nearest are
+known bounds the radius (they all lie within the distance to it plus its radius).
 
 Squared distances are float32 ``dx² + dy² + dz²``, as FLANN (PCL's kd-tree) computes them. PCL sums the k square roots
 in double in ascending order and rounds the mean to float32; any summation order gives the same float32 unless the
@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit
 
 from follow.frames import Float32Array
+from follow.perception.simd import pack_le
 
 # relative margin on the proof and search radii, far above float32 rounding of squared distances
 _PROOF_MARGIN = 1e-5
@@ -223,30 +224,6 @@ def _count_within(d2s, m, tg):  # type: ignore[no-untyped-def]
     return np.int64(c)
 
 
-@njit(cache=True, nogil=True)
-def _compact(d2s, m, tg, sel):  # type: ignore[no-untyped-def]
-    """The values of ``d2s[:m]`` that are ≤ tg into ``sel`` (in some order), in two interleaved streams; their count."""
-    mu = np.uint64(m)
-    h = mu >> _U1
-    a = _U0
-    b = h
-    for j in range(h):
-        u = d2s[j]
-        w = d2s[h + j]
-        sel[a] = u
-        a += _U1 if u <= tg else _U0
-        sel[b] = w
-        b += _U1 if w <= tg else _U0
-    for j in range(h, b):
-        sel[a] = sel[j]
-        a += _U1
-    for j in range(h + h, mu):
-        u = d2s[j]
-        sel[a] = u
-        a += _U1 if u <= tg else _U0
-    return np.int64(a)
-
-
 @njit(cache=True, nogil=True, inline="always")
 def _tighten(d2s, m, c, tg, r2, k1):  # type: ignore[no-untyped-def]
     """From the m squared distances ``d2s`` whose proof radius² is ``r2``, with ``c`` of them ≤ the guess ``tg``:
@@ -352,7 +329,7 @@ def _ball(origin, dims, cell, cstart, rows, xs, ys, zs, px, py, pz, tg, k1, k, b
     ok, tg, _ = _tighten(buf, ci, ci, tg, tg, k1)
     if not ok:
         return np.float32(0.0), np.float32(0.0)
-    return _finish(sel, _compact(buf, ci, tg, sel), k1, k, sc)
+    return _finish(sel, pack_le(buf, ci, tg, sel), k1, k, sc)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -399,7 +376,7 @@ def _means(origin, dims, cell, cstart, rows, order, xs, ys, zs, skeys, k, guess,
                 if ok:
                     # the whole block in two interleaved streams: faster than skipping the cubes beyond the threshold
                     # (measured), whose per-cube ranges cost more than the few distances they save
-                    mean, top = _finish(sel, _compact(d2s, m, tg, sel), k1, k, sc)
+                    mean, top = _finish(sel, pack_le(d2s, m, tg, sel), k1, k, sc)
                     guess = np.float32(max(top, np.float32(1e-12)) * 1.1)
                     tops[t] = top
                     out[order[t]] = mean

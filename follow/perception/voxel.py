@@ -4,7 +4,7 @@ The grid is aligned to the world origin: ``min_b = floor(min_p / leaf)``, ``ijk 
 float32 with ``1/leaf`` as PCL does, linear index ``i + j·dx + k·dx·dy``; one centroid per occupied voxel, in ascending
 index order. With filter limits, the bounds and the points come from those passing the limits. Centroids are summed
 in float64 (PCL sums in float32 in an unspecified order; the difference is below 1e-7 m). The indices are sorted by a
-stable radix sort in numba (one pass per 11 bits of the largest index).
+stable radix sort in numba (one or two passes up to 2^24 voxels).
 """
 
 from __future__ import annotations
@@ -89,56 +89,57 @@ def _selected(pts, mask):  # type: ignore[no-untyped-def]
 @njit(cache=True, nogil=True)
 def _centroids(all_pts, sel, inv, min_b0, min_b1, min_b2, div0, div01):  # type: ignore[no-untyped-def]
     """PCL's voxel index of every selected point (float32 ``floor(p · inv) − min_b``), a stable LSD radix sort of the
-    indices (11-bit digits), and the float64 centroid of each run of equal indices, in ascending index order."""
+    indices, and the float64 centroid of each run of equal indices, in ascending index order.
+
+    Each point is one int64 ``index << 32 | position`` (the index fits PCL's int32, the position 32 bits), sorted in
+    as few passes as the largest index needs (digits of at most 12 bits, so ≤ 2 passes up to 2^24 voxels)."""
     n = sel.shape[0]
-    pts = np.empty((n, 3), np.float32)
-    for i in range(n):
-        pts[i, 0] = all_pts[sel[i], 0]
-        pts[i, 1] = all_pts[sel[i], 1]
-        pts[i, 2] = all_pts[sel[i], 2]
-    keys = np.empty(n, np.int64)
+    packed = np.empty(n, np.int64)
     top = 0
     for i in range(n):
-        i0 = np.int64(math.floor(pts[i, 0] * inv)) - min_b0
-        i1 = np.int64(math.floor(pts[i, 1] * inv)) - min_b1
-        i2 = np.int64(math.floor(pts[i, 2] * inv)) - min_b2
-        keys[i] = i0 + i1 * div0 + i2 * div01
-        top = max(top, keys[i])
-    # stable LSD radix sort of (key, point) pairs, 11-bit digits, as many passes as the largest key needs
-    order = np.arange(n)
-    skeys = keys.copy()
-    tmp_o = np.empty(n, np.int64)
-    tmp_k = np.empty(n, np.int64)
-    count = np.empty(2049, np.int64)
-    shift = 0
-    while shift == 0 or (top >> shift) > 0:
+        p = sel[i]
+        i0 = np.int64(math.floor(all_pts[p, 0] * inv)) - min_b0
+        i1 = np.int64(math.floor(all_pts[p, 1] * inv)) - min_b1
+        i2 = np.int64(math.floor(all_pts[p, 2] * inv)) - min_b2
+        key = i0 + i1 * div0 + i2 * div01
+        top = max(top, key)
+        packed[i] = (key << 32) | i
+    bits = 1
+    while (top >> bits) > 0:
+        bits += 1
+    passes = (bits + 11) // 12
+    digit = (bits + passes - 1) // passes
+    mask = (1 << digit) - 1
+    tmp = np.empty(n, np.int64)
+    count = np.empty((1 << digit) + 1, np.int64)
+    shift = 32
+    for _ in range(passes):
         count[:] = 0
         for i in range(n):
-            count[((skeys[i] >> shift) & 0x7FF) + 1] += 1
-        for d in range(2048):
+            count[((packed[i] >> shift) & mask) + 1] += 1
+        for d in range(1 << digit):
             count[d + 1] += count[d]
         for i in range(n):
-            d = (skeys[i] >> shift) & 0x7FF
-            tmp_o[count[d]] = order[i]
-            tmp_k[count[d]] = skeys[i]
+            v = packed[i]
+            d = (v >> shift) & mask
+            tmp[count[d]] = v
             count[d] += 1
-        order, tmp_o = tmp_o, order
-        skeys, tmp_k = tmp_k, skeys
-        shift += 11
+        packed, tmp = tmp, packed
+        shift += digit
     out = np.empty((n, 3), np.float32)
     m = 0
     i = 0
     while i < n:
-        key = skeys[i]
+        key = packed[i] >> 32
         sx = 0.0
         sy = 0.0
         sz = 0.0
         j = i
-        while j < n and skeys[j] == key:
-            q = order[j]
-            sx += pts[q, 0]
-            sy += pts[q, 1]
-            sz += pts[q, 2]
+        while j < n and (packed[j] >> 32) == key:
+            q = sel[packed[j] & 0xFFFFFFFF]
+            sx += all_pts[q, 0]
+            sy += all_pts[q, 1]
+            sz += all_pts[q, 2]
             j += 1
         c = j - i
         out[m, 0] = sx / c

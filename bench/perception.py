@@ -8,6 +8,7 @@ cropped and whole clouds when it is on PATH.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import os
@@ -47,6 +48,7 @@ SCENARIOS = ("thesis-xyz", "lissajous", "steps", "still")
 TIMES_S = (1.0, 3.5, 6.0)
 REPEATS = 3
 LEAF_M, SOR_K, SOR_STD = 0.01, 25, 1.0
+SOR_THREADS = 2  # the second figure of the exact chain: SOR on both cores of the bench machine
 CROP_M = (0.5, 1.85)
 Stat = dict[str, list[float]]
 
@@ -161,17 +163,34 @@ def _open3d_cloud(crop: bool) -> Callable[[DepthFrame], tuple[dict[str, float], 
     return run
 
 
-def _exact_stages(crop: bool) -> Callable[[DepthFrame], tuple[dict[str, float], Any]]:
+def _exact_stages(crop: bool, threads: int = 1) -> Callable[[DepthFrame], tuple[dict[str, float], Any]]:
+    """The exact VG + SOR stages; ``threads`` > 1 runs the SOR search on that many threads, on every CPU of this
+    process for the call (the rest of the bench stays on one core)."""
     def run(frame: DepthFrame) -> tuple[dict[str, float], Any]:
         pts = _cloud(frame, crop)
         t0 = time.perf_counter()
         vox = voxel_grid(pts, LEAF_M)
         t1 = time.perf_counter()
-        kept = vox[statistical_outlier_mask(vox, SOR_K, SOR_STD)]
+        with _cores(threads):
+            kept = vox[statistical_outlier_mask(vox, SOR_K, SOR_STD, threads=threads)]
         t2 = time.perf_counter()
         return {"voxel": (t1 - t0) * 1e3, "sor": (t2 - t1) * 1e3}, raw_nearest(kept)
 
     return run
+
+
+@contextlib.contextmanager
+def _cores(threads: int) -> Iterator[None]:
+    """With threads > 1, this thread (and the helper threads it starts) may use every CPU meanwhile."""
+    if threads == 1 or not hasattr(os, "sched_setaffinity"):
+        yield
+        return
+    pinned = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, pinned)
 
 
 def _measure(chain: Callable[[DepthFrame], tuple[dict[str, float], Any]], frames: list[DepthFrame],
@@ -370,15 +389,23 @@ def exact_vs_pcl(frames: list[DepthFrame], console: Console, repeats: int = 7) -
                         f"{len(frames)} frames × {repeats}, one core")
     for col in ("frame", "VG", "SOR", "VG+SOR", "PCL VG", "PCL SOR", "PCL VG+SOR", "× PCL (VG+SOR)", "× PCL (SOR)"):
         table.add_column(col, justify="right")
+    threaded: dict[str, float] = {}
     for crop in (True, False):
-        chain = _exact_stages(crop)
+        chain, chain2 = _exact_stages(crop), _exact_stages(crop, threads=SOR_THREADS)
         chain(frames[0])
+        chain2(frames[0])
         ours: Stat = {}
+        ours2: Stat = {}
         pcl_vg: list[float] = []
         pcl_sor: list[float] = []
+        differ = 0
         for frame in frames:
             for _ in range(repeats):
-                _record(ours, chain(frame)[0])
+                stages, tip = chain(frame)
+                stages2, tip2 = chain2(frame)
+                _record(ours, stages)
+                _record(ours2, stages2)
+                differ += int(not np.array_equal(tip, tip2))
             p = _pcl_frame(frame, crop, repeats)
             if p is not None:
                 pcl_vg.append(p[0])
@@ -400,6 +427,12 @@ def exact_vs_pcl(frames: list[DepthFrame], console: Console, repeats: int = 7) -
             cells += ["", "", "", "", ""]
         table.add_row(*cells)
         print(line)
+        threaded[where] = float(np.median(ours2["sor"]))
+        found[f"{where} ms, SOR on {SOR_THREADS} threads"] = float(np.median(ours2["total"]))
+        print(f"VG+SOR exact {where} frame ms, SOR on {SOR_THREADS} threads (perception.sor.threads: "
+              f"{SOR_THREADS}): {np.median(ours2['total']):.2f} (VG {np.median(ours2['voxel']):.2f}, SOR "
+              f"{threaded[where]:.2f}; " + ("the same nearest point every time)" if differ == 0 else
+                                             f"A DIFFERENT NEAREST POINT {differ} times)"))
     console.print(table)
     return found
 

@@ -134,6 +134,8 @@ class SorConfig:
     k: int = _f(25, 1, 1000, unit="points", doc="neighbours of each point its mean distance is taken over (PCL meanK)")
     std_mul: float = _f(1.0, 0.0, 100.0, doc="points farther than mean + std_mul × stddev of those distances are "
                                              "removed (PCL stddev multiplier)")
+    threads: int = _f(1, 1, 64, unit="threads", doc="threads that search the neighbours at once (the same kept set at "
+                                                    "any count; 1 leaves the other cores to the control loop)")
 
 
 @dataclass(frozen=True)

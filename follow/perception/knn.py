@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import contextvars
 import math
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numba import njit
@@ -347,16 +349,17 @@ def _block_d2(bx, by, bz, m, px, py, pz, tg, d2s):  # type: ignore[no-untyped-de
 
 
 @njit(cache=True, nogil=True)
-def _means(origin, dims, cell, cstart, rows, order, xs, ys, zs, skeys, k, guess, out,  # type: ignore[no-untyped-def]
-           bx, by, bz, d2s, sel, fbuf, tops, ptg, sc, pend, ibuf):
-    """The mean distances of every sorted point into ``out`` (by original index); see the module."""
-    n = xs.shape[0]
+def _block_means(origin, dims, cell, cstart, order, xs, ys, zs, skeys, t_begin, t_end, k, guess,  # type: ignore[no-untyped-def]
+                 out, bx, by, bz, d2s, sel, tops, ptg, sc, pend):
+    """The mean distances of the sorted points ``t_begin:t_end`` that their 3×3×3 block proves, into ``out`` (by
+    original index), with their k + 1-th squared distance in ``tops`` (−1 for the others, which go to ``pend``, with a
+    starting ball radius² in ``ptg``); returns how many went to ``pend``. See the module."""
     k1 = k + 1
     npend = 0
-    t0 = 0
-    while t0 < n:
+    t0 = t_begin
+    while t0 < t_end:
         key = skeys[t0]
-        t1 = cstart[key + 1]
+        t1 = min(cstart[key + 1], t_end)
         c0 = key % dims[0]
         c1 = (key // dims[0]) % dims[1]
         c2 = key // (dims[0] * dims[1])
@@ -374,8 +377,8 @@ def _means(origin, dims, cell, cstart, rows, order, xs, ys, zs, skeys, k, guess,
                 c = _block_d2(bx, by, bz, m, px, py, pz, tg, d2s)
                 ok, tg, c = _tighten(d2s, m, c, tg, r2, k1)
                 if ok:
-                    # the whole block in two interleaved streams: faster than skipping the cubes beyond the threshold
-                    # (measured), whose per-cube ranges cost more than the few distances they save
+                    # the whole block, left-packed: faster than skipping the cubes beyond the threshold (measured),
+                    # whose per-cube ranges cost more than the few distances they save
                     mean, top = _finish(sel, pack_le(d2s, m, tg, sel), k1, k, sc)
                     guess = np.float32(max(top, np.float32(1e-12)) * 1.1)
                     tops[t] = top
@@ -389,13 +392,21 @@ def _means(origin, dims, cell, cstart, rows, order, xs, ys, zs, skeys, k, guess,
                 npend += 1
                 tops[t] = -1.0
         t0 = t1
+    return npend
+
+
+@njit(cache=True, nogil=True)
+def _ball_means(origin, dims, cell, cstart, rows, order, xs, ys, zs, k, out,  # type: ignore[no-untyped-def]
+                fbuf, sel, tops, ptg, sc, pend, npend, ibuf):
+    """The mean distances of the ``npend`` points in ``pend`` (sorted positions) from growing balls; a point whose
+    k + 1 nearest are known by now (``tops`` ≥ 0, from any thread) bounds the radius."""
+    k1 = k + 1
     for e in range(npend):
         t = pend[e]
         mean, top = _ball(origin, dims, cell, cstart, rows, xs, ys, zs, xs[t], ys[t], zs[t], ptg[e], k1, k, fbuf, sel,
                           sc, ibuf, tops)
         tops[t] = top
         out[order[t]] = mean
-    return out
 
 
 # each thread (and asyncio task) sees its own context, so concurrent filters never share these arrays
@@ -415,9 +426,44 @@ def _work(n: int, ncell: int, nrow: int) -> tuple[np.ndarray, np.ndarray, np.nda
     return w
 
 
-def mean_knn_dists(pts: Float32Array, k: int, cell: float) -> Float32Array:
+# the scratch arrays of the runs other than the first (which uses _work's), per calling thread and task
+_RUN_WORK: contextvars.ContextVar[list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None] = (
+    contextvars.ContextVar("follow_knn_run_work", default=None))
+
+
+def _run_work(n: int, count: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``count`` sets of per-run scratch arrays (float32 rows, int64 rows, int32 scratch), each for ``n`` points."""
+    sets = _RUN_WORK.get() or []
+    if len(sets) < count or (sets and sets[0][0].shape[1] < n):
+        cap = max(n, 1024, sets[0][0].shape[1] if sets else 0)
+        sets = [(np.empty((11, cap), np.float32), np.empty((5, cap), np.int64), np.empty(1, np.int32))
+                for _ in range(max(count, len(sets)))]
+        _RUN_WORK.set(sets)
+    return sets[:count]
+
+
+# below this many points a second thread costs more than it saves
+THREAD_MIN_POINTS = 4096
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """The process's helper threads for :func:`mean_knn_dists`, at least ``workers`` of them."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None or _POOL._max_workers < workers:
+            _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="follow-knn")
+        return _POOL
+
+
+def mean_knn_dists(pts: Float32Array, k: int, cell: float, threads: int = 1) -> Float32Array:
     """For every point of ``pts`` (n ≥ k + 1, ``(n, 3)`` C-contiguous float32, finite), PCL's mean distance to its k
-    nearest other points, with cubes of side ``cell`` (m; any value gives the same result)."""
+    nearest other points, with cubes of side ``cell`` (m; any value gives the same result).
+
+    ``threads`` > 1 splits the sorted points into that many runs, searched at once by this thread and helper threads
+    (the kernels release the GIL): the blocks first, then, once every run's blocks are done, the balls. The result is
+    the same at any thread count."""
     n = pts.shape[0]
     origin, dims = _grid_dims(pts, cell)
     ncell = int(dims[0]) * int(dims[1]) * int(dims[2])
@@ -425,10 +471,38 @@ def mean_knn_dists(pts: Float32Array, k: int, cell: float) -> Float32Array:
     f, i, cstart, rows, sc = _work(n, ncell, nrow)
     xs, ys, zs = f[0, :n], f[1, :n], f[2, :n]
     order, keys, skeys = i[0, :n], i[1, :n], i[2, :n]
+    tops = f[9]
     _sort_into(pts, cell, origin, dims, cstart, rows, order, xs, ys, zs, keys, skeys)
     out = np.empty(n, np.float32)
-    return np.asarray(_means(origin, dims, cell, cstart, rows, order, xs, ys, zs, skeys, k, np.float32(cell * cell),
-                             out, f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], sc, i[3], i[4]))
+    guess = np.float32(cell * cell)
+    runs = max(1, min(int(threads), n // THREAD_MIN_POINTS))
+
+    sets = [(f, i, sc), *_run_work(n, runs - 1)]
+
+    def blocks(r: int) -> tuple[tuple[np.ndarray, ...], int]:
+        own, own_i, own_sc = sets[r]
+        scratch = (own[3], own[4], own[5], own[6], own[7], own[8], own[10], own_sc, own_i[3], own_i[4])
+        bx, by, bz, d2s, sel, _, ptg, s1, pend, _ = scratch
+        npend = _block_means(origin, dims, cell, cstart, order, xs, ys, zs, skeys, n * r // runs,
+                             n * (r + 1) // runs, k, guess, out, bx, by, bz, d2s, sel, tops, ptg, s1, pend)
+        return scratch, int(npend)
+
+    def balls(scratch: tuple[np.ndarray, ...], npend: int) -> None:
+        _, _, _, _, sel, fbuf, ptg, s1, pend, ibuf = scratch
+        _ball_means(origin, dims, cell, cstart, rows, order, xs, ys, zs, k, out, fbuf, sel, tops, ptg, s1, pend,
+                    npend, ibuf)
+
+    if runs == 1:
+        balls(*blocks(0))
+        return out
+    pool = _pool(runs - 1)
+    helpers = [pool.submit(blocks, r) for r in range(1, runs)]
+    done = [blocks(0)] + [h.result() for h in helpers]
+    finishing = [pool.submit(balls, *d) for d in done[1:]]
+    balls(*done[0])
+    for h in finishing:
+        h.result()
+    return out
 
 
 @njit(cache=True, nogil=True)

@@ -23,11 +23,12 @@ BRUTE_FORCE_MAX_POINTS = 64  # below this the brute force is as fast, and also s
 CELL_SAMPLES = 12  # points whose k-th neighbour distance (in a subsample) sizes the grid (speed only)
 
 
-def sor_mean_distances(cloud: Float32Array, k: int) -> tuple[Float32Array, BoolArray]:
+def sor_mean_distances(cloud: Float32Array, k: int, threads: int = 1) -> tuple[Float32Array, BoolArray]:
     """Per-point mean distance (m, float32) to its ``k`` nearest other points, and which points were valid.
 
     Invalid (non-finite) points get 0, as in PCL. With fewer than ``k + 1`` finite points the mean is over the
-    neighbours that exist (PCL reads past its result there).
+    neighbours that exist (PCL reads past its result there). ``threads``: how many threads search at once (the same
+    result at any count).
     """
     if k < 1:
         raise ValueError(f"k must be ≥ 1, got {k}")
@@ -44,7 +45,7 @@ def sor_mean_distances(cloud: Float32Array, k: int) -> tuple[Float32Array, BoolA
     else:
         # over every stride-th point: its (k // stride)-th neighbour lies about as far as the k-th in the whole cloud
         r_k = float(knn.kth_radius(good, k, CELL_SAMPLES))
-        means = knn.mean_knn_dists(good, k, knn.knn_cell_m(good, k, r_k))
+        means = knn.mean_knn_dists(good, k, knn.knn_cell_m(good, k, r_k), threads)
         if every:
             return means, ok
         out[ok] = means
@@ -84,12 +85,13 @@ def sor_threshold(distances: Float32Array, valid: BoolArray, std_mul: float) -> 
     return float(_threshold(d, int(np.count_nonzero(valid)), float(std_mul)))
 
 
-def statistical_outlier_mask(cloud: Float32Array, k: int, std_mul: float, *, negative: bool = False) -> BoolArray:
+def statistical_outlier_mask(cloud: Float32Array, k: int, std_mul: float, *, negative: bool = False,
+                             threads: int = 1) -> BoolArray:
     """PCL StatisticalOutlierRemoval (meanK = ``k``, stddev multiplier ``std_mul``): True for kept points.
 
-    ``negative`` returns the outliers instead (PCL ``setNegative``).
+    ``negative`` returns the outliers instead (PCL ``setNegative``); ``threads`` as in :func:`sor_mean_distances`.
     """
-    distances, valid = sor_mean_distances(cloud, k)
+    distances, valid = sor_mean_distances(cloud, k, threads)
     # comparisons with a NaN threshold are false in C++ too: then every point is kept
     return np.asarray(_keep_mask(distances, int(np.count_nonzero(valid)), float(std_mul), bool(negative)))
 

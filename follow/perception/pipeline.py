@@ -258,7 +258,7 @@ def _filter_and_pick(pts: Float32Array, c: PerceptionConfig, density: Callable[[
         clock.lap("ror")
     if c.sor.enabled:
         if len(pts):
-            pts = pts[statistical_outlier_mask(pts, c.sor.k, c.sor.std_mul)]
+            pts = pts[statistical_outlier_mask(pts, c.sor.k, c.sor.std_mul, threads=c.sor.threads)]
         points["sor"] = len(pts)
         clock.lap("sor")
     if c.nearest.method == "raw":

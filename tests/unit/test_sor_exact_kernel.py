@@ -422,3 +422,49 @@ def test_sor_mask_equals_the_previous_chain_on_a_frame() -> None:
     for std_mul in (0.5, 1.0, 3.0):
         expected = _keep_mask(ref, int(finite.sum()), std_mul, False)
         np.testing.assert_array_equal(statistical_outlier_mask(holed, 25, std_mul), expected)
+
+
+@pytest.mark.parametrize(("scenario", "t_s", "crop"), [("thesis-xyz", 1.0, True), ("lissajous", 3.5, False)])
+def test_threads_give_the_same_means(scenario: str, t_s: float, crop: bool) -> None:
+    pts = kinect_cloud(scenario, t_s, crop)
+    cell = cells(pts, 25)[0]
+    ref = reference_means(pts, 25, cell)
+    for threads in (2, 3, 7):
+        np.testing.assert_array_equal(knn.mean_knn_dists(pts, 25, cell, threads), ref)
+    # a cell far below the fit sends most points to the ball search, which then reads other runs' results
+    small = cell / 3
+    np.testing.assert_array_equal(knn.mean_knn_dists(pts, 25, small, 3), reference_means(pts, 25, small))
+    np.testing.assert_array_equal(statistical_outlier_mask(pts, 25, 1.0, threads=2),
+                                  statistical_outlier_mask(pts, 25, 1.0))
+
+
+def test_threaded_calls_from_several_threads_do_not_share_scratch() -> None:
+    rng = np.random.default_rng(8)
+    clouds = [(rng.random((30000, 3)) * [1, 1, 0.05]).astype(np.float32) for _ in range(2)]
+    refs = [reference_means(c, 25, 0.04) for c in clouds]
+    results: list[bool] = []
+
+    def work(c: np.ndarray, ref: np.ndarray) -> None:
+        results.extend(bool(np.array_equal(knn.mean_knn_dists(c, 25, 0.04, 2), ref)) for _ in range(4))
+
+    workers = [threading.Thread(target=work, args=(c, r)) for c, r in zip(clouds, refs, strict=True)]
+    for th in workers:
+        th.start()
+    for th in workers:
+        th.join()
+    assert results == [True] * 8
+
+
+def test_vg_sor_profile_with_two_threads_finds_the_same_target() -> None:
+    from follow.perception import make_pipeline
+    from follow.profile import load_profile
+
+    frame = render_frame(CameraConfig(scenario="lissajous", seed=3), 3.5)
+    one = load_profile("vg_sor").perception
+    two = load_profile("vg_sor", ["perception.sor.threads=2"]).perception
+    assert (one.sor.threads, two.sor.threads) == (1, 2)
+    a = make_pipeline(one, frame.info).process(frame)
+    b = make_pipeline(two, frame.info).process(frame)
+    assert a.stage_points == b.stage_points and a.stage_points["voxel"] > 20_000
+    assert a.point_m is not None and b.point_m is not None
+    np.testing.assert_array_equal(a.point_m, b.point_m)

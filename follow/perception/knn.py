@@ -79,9 +79,9 @@ def _sort_into(pts, cell, origin, dims, cstart, rows, order, xs, ys, zs, keys, s
     for c in range(ncell + 2):
         cstart[c] = 0
     for i in range(n):
-        c0 = min(np.int64(math.floor((pts[i, 0] - origin[0]) / cell)), d0 - 1)
-        c1 = min(np.int64(math.floor((pts[i, 1] - origin[1]) / cell)), d1 - 1)
-        c2 = min(np.int64(math.floor((pts[i, 2] - origin[2]) / cell)), dims[2] - 1)
+        c0 = min(np.int64(np.floor((pts[i, 0] - origin[0]) / cell)), d0 - 1)
+        c1 = min(np.int64(np.floor((pts[i, 1] - origin[1]) / cell)), d1 - 1)
+        c2 = min(np.int64(np.floor((pts[i, 2] - origin[2]) / cell)), dims[2] - 1)
         key = c0 + d0 * (c1 + d1 * c2)
         keys[i] = key
         cstart[key + 2] += 1

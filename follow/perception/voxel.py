@@ -98,9 +98,9 @@ def _centroids(all_pts, sel, inv, min_b0, min_b1, min_b2, div0, div01):  # type:
     top = 0
     for i in range(n):
         p = sel[i]
-        i0 = np.int64(math.floor(all_pts[p, 0] * inv)) - min_b0
-        i1 = np.int64(math.floor(all_pts[p, 1] * inv)) - min_b1
-        i2 = np.int64(math.floor(all_pts[p, 2] * inv)) - min_b2
+        i0 = np.int64(np.floor(all_pts[p, 0] * inv)) - min_b0
+        i1 = np.int64(np.floor(all_pts[p, 1] * inv)) - min_b1
+        i2 = np.int64(np.floor(all_pts[p, 2] * inv)) - min_b2
         key = i0 + i1 * div0 + i2 * div01
         top = max(top, key)
         packed[i] = (key << 32) | i

@@ -498,8 +498,17 @@ def mean_knn_dists(pts: Float32Array, k: int, cell: float, threads: int = 1) -> 
     pool = _pool(runs - 1)
     helpers = [pool.submit(blocks, r) for r in range(1, runs)]
     done = [blocks(0)] + [h.result() for h in helpers]
-    finishing = [pool.submit(balls, *d) for d in done[1:]]
-    balls(*done[0])
+    # the unproven points gather where the cloud is sparse: dealt out again in equal shares
+    pend_all = np.concatenate([scratch[8][:npend] for scratch, npend in done])
+    ptg_all = np.concatenate([scratch[6][:npend] for scratch, npend in done])
+    shares = []
+    for r, (scratch, _) in enumerate(done):
+        a, b = len(pend_all) * r // runs, len(pend_all) * (r + 1) // runs
+        scratch[8][: b - a] = pend_all[a:b]
+        scratch[6][: b - a] = ptg_all[a:b]
+        shares.append((scratch, b - a))
+    finishing = [pool.submit(balls, *d) for d in shares[1:]]
+    balls(*shares[0])
     for h in finishing:
         h.result()
     return out

@@ -39,7 +39,7 @@ from follow.cameras.scene import (
 from follow.cameras.synthetic import render_frame
 from follow.frames import CameraInfo, DepthFrame, FloatArray, depth_to_points
 from follow.perception import make_pipeline
-from follow.perception.cloud import crop_depth, raw_nearest
+from follow.perception.cloud import raw_nearest, take_rows
 from follow.perception.outliers import sor_threshold, statistical_outlier_mask
 from follow.perception.voxel import voxel_grid
 from follow.profile import CameraConfig, load_profile
@@ -91,7 +91,10 @@ def _pipeline_chain(profile: str, overrides: list[str]) -> Callable[[DepthFrame]
 def _cloud(frame: DepthFrame, crop: bool) -> np.ndarray:
     pts = depth_to_points(frame.depth_m(), frame.info).reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(axis=1)]
-    return crop_depth(pts, *CROP_M) if crop else pts
+    if not crop:
+        return pts
+    z = pts[:, 2]
+    return pts[(z >= np.float32(CROP_M[0])) & (z <= np.float32(CROP_M[1]))]  # numpy's way, as crop_depth keeps them
 
 
 def _open3d_chain(crop: bool) -> Callable[[DepthFrame], tuple[dict[str, float], Any]]:
@@ -172,7 +175,7 @@ def _exact_stages(crop: bool, threads: int = 1) -> Callable[[DepthFrame], tuple[
         vox = voxel_grid(pts, LEAF_M)
         t1 = time.perf_counter()
         with _cores(threads):
-            kept = vox[statistical_outlier_mask(vox, SOR_K, SOR_STD, threads=threads)]
+            kept = take_rows(vox, statistical_outlier_mask(vox, SOR_K, SOR_STD, threads=threads))
         t2 = time.perf_counter()
         return {"voxel": (t1 - t0) * 1e3, "sor": (t2 - t1) * 1e3}, raw_nearest(kept)
 

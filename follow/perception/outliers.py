@@ -17,7 +17,7 @@ from numba import njit
 
 from follow.frames import Float32Array
 from follow.perception import grid, knn
-from follow.perception.cloud import BoolArray, as_points, finite_mask
+from follow.perception.cloud import BoolArray, as_points, finite_mask, take_rows
 
 BRUTE_FORCE_MAX_POINTS = 64  # below this the brute force is as fast, and also serves n ≤ k
 CELL_SAMPLES = 12  # points whose k-th neighbour distance (in a subsample) sizes the grid (speed only)
@@ -36,7 +36,7 @@ def sor_mean_distances(cloud: Float32Array, k: int, threads: int = 1) -> tuple[F
     ok = finite_mask(pts)
     out = np.zeros(len(pts), np.float32)
     every = bool(ok.all())
-    good = np.ascontiguousarray(pts if every else pts[ok])
+    good = pts if every else take_rows(pts, ok)
     n = len(good)
     if n == 0:
         return out, ok
@@ -99,7 +99,7 @@ def statistical_outlier_mask(cloud: Float32Array, k: int, std_mul: float, *, neg
 def statistical_outlier_removal(cloud: Float32Array, k: int, std_mul: float) -> Float32Array:
     """The points PCL's StatisticalOutlierRemoval keeps, in input order, ``(M, 3)`` float32."""
     pts = as_points(cloud)
-    return pts[statistical_outlier_mask(pts, k, std_mul)]
+    return take_rows(pts, statistical_outlier_mask(pts, k, std_mul))
 
 
 def radius_outlier_mask(cloud: Float32Array, radius_m: float, min_neighbors: int) -> BoolArray:
@@ -110,7 +110,7 @@ def radius_outlier_mask(cloud: Float32Array, radius_m: float, min_neighbors: int
     pts = as_points(cloud)
     keep = np.zeros(len(pts), bool)
     ok = finite_mask(pts)
-    good = pts[ok]
+    good = take_rows(pts, ok)
     n = len(good)
     if radius_m <= 0 or n == 0:
         return keep
@@ -129,7 +129,7 @@ def radius_outlier_mask(cloud: Float32Array, radius_m: float, min_neighbors: int
 def radius_outlier_removal(cloud: Float32Array, radius_m: float, min_neighbors: int) -> Float32Array:
     """The points PCL's RadiusOutlierRemoval keeps, in input order, ``(M, 3)`` float32."""
     pts = as_points(cloud)
-    return pts[radius_outlier_mask(pts, radius_m, min_neighbors)]
+    return take_rows(pts, radius_outlier_mask(pts, radius_m, min_neighbors))
 
 
 def warm_up() -> None:

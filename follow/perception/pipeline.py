@@ -16,7 +16,7 @@ import numpy as np
 
 from follow.frames import CameraInfo, DepthFrame, Float32Array, FloatArray
 from follow.perception import organized, outliers
-from follow.perception.cloud import crop_depth, depth_points, finite_mask, raw_nearest
+from follow.perception.cloud import crop_depth, depth_points, finite_mask, raw_nearest, take_rows
 from follow.perception.cloud import warm_up as warm_up_depth_points
 from follow.perception.nearest import NearestResult, confidence_of, robust_nearest
 from follow.perception.outliers import radius_outlier_mask, statistical_outlier_mask
@@ -253,12 +253,12 @@ def _filter_and_pick(pts: Float32Array, c: PerceptionConfig, density: Callable[[
         points["voxel"] = len(pts)
         clock.lap("voxel")
     if c.ror.enabled:
-        pts = pts[radius_outlier_mask(pts, c.ror.radius_m, c.ror.min_neighbors)]
+        pts = take_rows(pts, radius_outlier_mask(pts, c.ror.radius_m, c.ror.min_neighbors))
         points["ror"] = len(pts)
         clock.lap("ror")
     if c.sor.enabled:
         if len(pts):
-            pts = pts[statistical_outlier_mask(pts, c.sor.k, c.sor.std_mul, threads=c.sor.threads)]
+            pts = take_rows(pts, statistical_outlier_mask(pts, c.sor.k, c.sor.std_mul, threads=c.sor.threads))
         points["sor"] = len(pts)
         clock.lap("sor")
     if c.nearest.method == "raw":

@@ -87,3 +87,19 @@ def test_pipeline_detection_equals_the_cloud_chain_on_the_organized_cloud(profil
         assert det.point_m is not None and ref.point_m is not None and np.array_equal(det.point_m, ref.point_m)
         assert det.raw_nearest_m is not None and np.array_equal(det.raw_nearest_m, ref.raw_nearest_m)
         assert det.cloud_m is not None and ref.cloud_m is not None and np.array_equal(det.cloud_m, ref.cloud_m)
+
+
+def test_take_rows_equals_numpy_boolean_indexing() -> None:
+    from follow.perception.cloud import take_rows
+
+    rng = np.random.default_rng(4)
+    pts = rng.normal(size=(1000, 3)).astype(np.float32)
+    pts[::7] = np.nan
+    for mask in (rng.random(1000) < 0.3, np.zeros(1000, bool), np.ones(1000, bool)):
+        got = take_rows(pts, mask)
+        assert got.dtype == np.float32 and got.shape == (int(mask.sum()), 3)
+        np.testing.assert_array_equal(got, pts[mask])
+        assert not np.shares_memory(got, pts)
+    np.testing.assert_array_equal(take_rows(pts[:0], np.zeros(0, bool)), np.zeros((0, 3), np.float32))
+    doubles = pts.astype(np.float64)  # other dtypes take numpy's path, with the same result
+    np.testing.assert_array_equal(take_rows(doubles, pts[:, 0] > 0), doubles[pts[:, 0] > 0])

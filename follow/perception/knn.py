@@ -444,17 +444,18 @@ def _run_work(n: int, count: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarr
 
 # below this many points a second thread costs more than it saves
 THREAD_MIN_POINTS = 4096
-_POOL: ThreadPoolExecutor | None = None
+_POOL: tuple[ThreadPoolExecutor, int] | None = None  # the helper threads and how many
 _POOL_LOCK = threading.Lock()
 
 
 def _pool(workers: int) -> ThreadPoolExecutor:
-    """The process's helper threads for :func:`mean_knn_dists`, at least ``workers`` of them."""
+    """The process's helper threads for :func:`mean_knn_dists`, at least ``workers`` of them (a smaller pool is
+    dropped: its threads end once no caller still holds it)."""
     global _POOL
     with _POOL_LOCK:
-        if _POOL is None or _POOL._max_workers < workers:
-            _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="follow-knn")
-        return _POOL
+        if _POOL is None or _POOL[1] < workers:
+            _POOL = (ThreadPoolExecutor(max_workers=workers, thread_name_prefix="follow-knn"), workers)
+        return _POOL[0]
 
 
 def mean_knn_dists(pts: Float32Array, k: int, cell: float, threads: int = 1) -> Float32Array:

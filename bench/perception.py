@@ -43,6 +43,7 @@ from follow.perception.cloud import raw_nearest, take_rows
 from follow.perception.outliers import sor_threshold, statistical_outlier_mask
 from follow.perception.voxel import voxel_grid
 from follow.profile import CameraConfig, load_profile
+from follow.sessions.threads import thread_map
 
 SCENARIOS = ("thesis-xyz", "lissajous", "steps", "still")
 TIMES_S = (1.0, 3.5, 6.0)
@@ -169,13 +170,15 @@ def _open3d_cloud(crop: bool) -> Callable[[DepthFrame], tuple[dict[str, float], 
 def _exact_stages(crop: bool, threads: int = 1) -> Callable[[DepthFrame], tuple[dict[str, float], Any]]:
     """The exact VG + SOR stages; ``threads`` > 1 runs the SOR search on that many threads, on every CPU of this
     process for the call (the rest of the bench stays on one core)."""
+    parallel = thread_map(threads)
+
     def run(frame: DepthFrame) -> tuple[dict[str, float], Any]:
         pts = _cloud(frame, crop)
         t0 = time.perf_counter()
         vox = voxel_grid(pts, LEAF_M)
         t1 = time.perf_counter()
         with _cores(threads):
-            kept = take_rows(vox, statistical_outlier_mask(vox, SOR_K, SOR_STD, threads=threads))
+            kept = take_rows(vox, statistical_outlier_mask(vox, SOR_K, SOR_STD, threads=threads, parallel=parallel))
         t2 = time.perf_counter()
         return {"voxel": (t1 - t0) * 1e3, "sor": (t2 - t1) * 1e3}, raw_nearest(kept)
 

@@ -23,9 +23,10 @@ them costs page faults that take a noticeable part of the run.
 from __future__ import annotations
 
 import contextvars
+import functools
 import math
-import threading
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -442,29 +443,25 @@ def _run_work(n: int, count: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarr
     return sets[:count]
 
 
-# below this many points a second thread costs more than it saves
-THREAD_MIN_POINTS = 4096
-_POOL: tuple[ThreadPoolExecutor, int] | None = None  # the helper threads and how many
-_POOL_LOCK = threading.Lock()
+# below this many points a second run costs more than it saves
+RUN_MIN_POINTS = 4096
+# runs the zero-argument calls at once and returns their results in order (the caller's threads: the kernels release
+# the GIL; this module starts none)
+Parallel = Callable[[Sequence[Callable[[], Any]]], list[Any]]
 
 
-def _pool(workers: int) -> ThreadPoolExecutor:
-    """The process's helper threads for :func:`mean_knn_dists`, at least ``workers`` of them (a smaller pool is
-    dropped: its threads end once no caller still holds it)."""
-    global _POOL
-    with _POOL_LOCK:
-        if _POOL is None or _POOL[1] < workers:
-            _POOL = (ThreadPoolExecutor(max_workers=workers, thread_name_prefix="follow-knn"), workers)
-        return _POOL[0]
+def _in_turn(calls: Sequence[Callable[[], Any]]) -> list[Any]:
+    return [call() for call in calls]
 
 
-def mean_knn_dists(pts: Float32Array, k: int, cell: float, threads: int = 1) -> Float32Array:
+def mean_knn_dists(pts: Float32Array, k: int, cell: float, runs: int = 1,
+                   parallel: Parallel | None = None) -> Float32Array:
     """For every point of ``pts`` (n ≥ k + 1, ``(n, 3)`` C-contiguous float32, finite), PCL's mean distance to its k
     nearest other points, with cubes of side ``cell`` (m; any value gives the same result).
 
-    ``threads`` > 1 splits the sorted points into that many runs, searched at once by this thread and helper threads
-    (the kernels release the GIL): the blocks first, then, once every run's blocks are done, the balls. The result is
-    the same at any thread count."""
+    ``runs`` > 1 splits the sorted points into that many runs, given to ``parallel`` (threads of the caller's; without
+    it the runs go one after another): the blocks first, then, once every run's blocks are done, the balls. The
+    result is the same at any number of runs."""
     n = pts.shape[0]
     origin, dims = _grid_dims(pts, cell)
     ncell = int(dims[0]) * int(dims[1]) * int(dims[2])
@@ -476,7 +473,8 @@ def mean_knn_dists(pts: Float32Array, k: int, cell: float, threads: int = 1) -> 
     _sort_into(pts, cell, origin, dims, cstart, rows, order, xs, ys, zs, keys, skeys)
     out = np.empty(n, np.float32)
     guess = np.float32(cell * cell)
-    runs = max(1, min(int(threads), n // THREAD_MIN_POINTS))
+    runs = max(1, min(int(runs), n // RUN_MIN_POINTS))
+    each = parallel or _in_turn
 
     sets = [(f, i, sc), *_run_work(n, runs - 1)]
 
@@ -496,9 +494,7 @@ def mean_knn_dists(pts: Float32Array, k: int, cell: float, threads: int = 1) -> 
     if runs == 1:
         balls(*blocks(0))
         return out
-    pool = _pool(runs - 1)
-    helpers = [pool.submit(blocks, r) for r in range(1, runs)]
-    done = [blocks(0)] + [h.result() for h in helpers]
+    done = each([functools.partial(blocks, r) for r in range(runs)])
     # the unproven points gather where the cloud is sparse: dealt out again in equal shares
     pend_all = np.concatenate([scratch[8][:npend] for scratch, npend in done])
     ptg_all = np.concatenate([scratch[6][:npend] for scratch, npend in done])
@@ -508,10 +504,7 @@ def mean_knn_dists(pts: Float32Array, k: int, cell: float, threads: int = 1) -> 
         scratch[8][: b - a] = pend_all[a:b]
         scratch[6][: b - a] = ptg_all[a:b]
         shares.append((scratch, b - a))
-    finishing = [pool.submit(balls, *d) for d in shares[1:]]
-    balls(*shares[0])
-    for h in finishing:
-        h.result()
+    each([functools.partial(balls, *d) for d in shares])
     return out
 
 

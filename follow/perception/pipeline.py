@@ -18,6 +18,7 @@ from follow.frames import CameraInfo, DepthFrame, Float32Array, FloatArray
 from follow.perception import organized, outliers
 from follow.perception.cloud import crop_depth, depth_points, finite_mask, raw_nearest, take_rows
 from follow.perception.cloud import warm_up as warm_up_depth_points
+from follow.perception.knn import Parallel
 from follow.perception.nearest import NearestResult, confidence_of, robust_nearest
 from follow.perception.outliers import radius_outlier_mask, statistical_outlier_mask
 from follow.perception.tracking import TipTracker, TrackDecision
@@ -78,14 +79,17 @@ class Pipeline:
         info: intrinsics of the frames to come; a frame of another size gives a Detection with no target.
         timer: a clock in seconds (e.g. ``time.perf_counter``) for ``stage_ms``; None disables timing.
         keep_cloud: also return the filtered cloud in ``Detection.cloud_m`` (for ``follow filter``).
+        parallel: runs calls at once on the caller's threads (``follow.sessions.threads.thread_map``), for the SOR
+            search's ``perception.sor.threads``; None searches on the calling thread alone.
     """
 
     def __init__(self, config: PerceptionConfig, info: CameraInfo, timer: Timer | None = None,
-                 keep_cloud: bool = False) -> None:
+                 keep_cloud: bool = False, parallel: Parallel | None = None) -> None:
         self.config = config
         self.info = info
         self.timer = timer
         self.keep_cloud = keep_cloud
+        self.parallel = parallel
         self._rays = organized.Rays.of(info)
         # tracking works on the fast backend's candidates; the cloud chains keep the plain robust nearest point
         tracked = config.backend == "fast" and config.nearest.method == "robust" and not self._needs_cloud()
@@ -193,7 +197,7 @@ class Pipeline:
         if c.crop.enabled:
             points["crop"] = len(pts)
         det = _filter_and_pick(pts, c, self._density(c.voxel.leaf_m if c.voxel.enabled else None), clock, ms,
-                               points, raw)
+                               points, raw, self.parallel)
         if not self.keep_cloud:
             det.cloud_m = None
         return det
@@ -212,7 +216,8 @@ def surface_density(fx_px: float, fy_px: float, leaf_m: float | None = None) -> 
 
 
 def run_cloud_chain(cloud: Float32Array, config: PerceptionConfig, density: Callable[[float], float] | None = None,
-                    timer: Timer | None = None, stage_ms: dict[str, float] | None = None) -> Detection:
+                    timer: Timer | None = None, stage_ms: dict[str, float] | None = None,
+                    parallel: Parallel | None = None) -> Detection:
     """The exact backend's chain on a cloud: finite points → crop → VoxelGrid → ROR → SOR → nearest (PCL rules).
 
     Args:
@@ -223,6 +228,7 @@ def run_cloud_chain(cloud: Float32Array, config: PerceptionConfig, density: Call
             depth-scaled support; None: only ``min_support`` counts.
         timer: a clock in seconds for the per-stage times (ms) added to ``stage_ms``.
         stage_ms: where the times go (a new dict when None).
+        parallel: as in :class:`Pipeline`.
 
     Returns:
         The Detection, with ``cloud_m`` = the filtered cloud and ``stage_points`` = points after each stage
@@ -241,11 +247,12 @@ def run_cloud_chain(cloud: Float32Array, config: PerceptionConfig, density: Call
         pts = crop_depth(pts, c.crop.min_depth_m, c.crop.max_depth_m)
         points["crop"] = len(pts)
         clock.lap("crop")
-    return _filter_and_pick(pts, c, density, clock, ms, points, raw)
+    return _filter_and_pick(pts, c, density, clock, ms, points, raw, parallel)
 
 
 def _filter_and_pick(pts: Float32Array, c: PerceptionConfig, density: Callable[[float], float] | None,
-                     clock: _Clock, ms: dict[str, float], points: dict[str, int], raw: FloatArray | None) -> Detection:
+                     clock: _Clock, ms: dict[str, float], points: dict[str, int], raw: FloatArray | None,
+                     parallel: Parallel | None = None) -> Detection:
     """The chain after the crop: VoxelGrid → ROR → SOR → nearest on the cropped points (m), timed on ``clock``."""
     if c.voxel.enabled and len(pts):
         pts = voxel_grid(pts, c.voxel.leaf_m)
@@ -258,7 +265,8 @@ def _filter_and_pick(pts: Float32Array, c: PerceptionConfig, density: Callable[[
         clock.lap("ror")
     if c.sor.enabled:
         if len(pts):
-            pts = take_rows(pts, statistical_outlier_mask(pts, c.sor.k, c.sor.std_mul, threads=c.sor.threads))
+            pts = take_rows(pts, statistical_outlier_mask(pts, c.sor.k, c.sor.std_mul, threads=c.sor.threads,
+                                                          parallel=parallel))
         points["sor"] = len(pts)
         clock.lap("sor")
     if c.nearest.method == "raw":
@@ -271,6 +279,6 @@ def _filter_and_pick(pts: Float32Array, c: PerceptionConfig, density: Callable[[
 
 
 def make_pipeline(config: PerceptionConfig, info: CameraInfo, timer: Timer | None = None, *,
-                  keep_cloud: bool = False) -> Pipeline:
+                  keep_cloud: bool = False, parallel: Parallel | None = None) -> Pipeline:
     """Build the pipeline a profile's perception section describes (see :class:`Pipeline`)."""
-    return Pipeline(config, info, timer, keep_cloud)
+    return Pipeline(config, info, timer, keep_cloud, parallel)

@@ -27,6 +27,7 @@ from follow.planning import make_planner
 from follow.profile import Profile
 from follow.robots.base import RobotState
 from follow.safety import SafetyDecision, SafetyEnvelope
+from follow.sessions.threads import thread_map
 from follow.smoothing import Smoother, make_smoother
 
 log = logging.getLogger(__name__)
@@ -78,7 +79,8 @@ class EngineCore:
         self.profile = profile
         self.model: URModel = model_by_name(profile.robot.model)
         self.timer = timer
-        self.pipeline = make_pipeline(profile.perception, info, timer)
+        self.pipeline = make_pipeline(profile.perception, info, timer,
+                                      parallel=thread_map(profile.perception.sor.threads))
         q0 = np.asarray(q_start_rad, dtype=np.float64)
         self.T_start = self.model.fk(q0)
         self.mapper = TargetMapper(profile.mapping, profile.safety, self.T_start, _make_smoother(profile, latency_s))

@@ -35,6 +35,7 @@ from follow.perception.cloud import crop_depth, finite_mask
 from follow.perception.outliers import warm_up as warm_up_outliers
 from follow.perception.pipeline import run_cloud_chain, surface_density
 from follow.profile import PerceptionConfig, Profile
+from follow.sessions.threads import thread_map
 
 PCD_FORMATS = ("binary", "ascii", "binary_compressed")
 RECORDING_KINDS = ("mcap", *BAG_KINDS)
@@ -311,12 +312,13 @@ def run_chain(cfg: PerceptionConfig, loaded: LoadedInput) -> tuple[Detection, Fl
             if cfg.crop.enabled:
                 cloud = crop_depth(cloud, cfg.crop.min_depth_m, cfg.crop.max_depth_m)
             return det, cloud, "fast"
-        det = make_pipeline(cfg, frame.info, timer, keep_cloud=True).process(frame)
+        det = make_pipeline(cfg, frame.info, timer, keep_cloud=True,
+                            parallel=thread_map(cfg.sor.threads)).process(frame)
         assert det.cloud_m is not None
         return det, det.cloud_m, "exact"
     leaf = cfg.voxel.leaf_m if cfg.voxel.enabled else None
     density = surface_density(frame.info.fx, frame.info.fy, leaf) if frame is not None else None
-    det = run_cloud_chain(loaded.cloud_m, cfg, density, timer)
+    det = run_cloud_chain(loaded.cloud_m, cfg, density, timer, parallel=thread_map(cfg.sor.threads))
     assert det.cloud_m is not None
     cloud = det.cloud_m
     if cfg.backend == "fast" and not _filters_enabled(cfg) and frame is not None:

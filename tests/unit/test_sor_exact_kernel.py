@@ -20,6 +20,7 @@ from follow.perception.grid import counting_sort
 from follow.perception.outliers import _keep_mask, sor_mean_distances, statistical_outlier_mask
 from follow.perception.voxel import voxel_grid
 from follow.profile import CameraConfig
+from follow.sessions.threads import thread_map
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 
@@ -429,12 +430,13 @@ def test_threads_give_the_same_means(scenario: str, t_s: float, crop: bool) -> N
     pts = kinect_cloud(scenario, t_s, crop)
     cell = cells(pts, 25)[0]
     ref = reference_means(pts, 25, cell)
-    for threads in (2, 3, 7):
-        np.testing.assert_array_equal(knn.mean_knn_dists(pts, 25, cell, threads), ref)
+    for runs in (2, 3, 7):
+        np.testing.assert_array_equal(knn.mean_knn_dists(pts, 25, cell, runs, thread_map(runs)), ref)
+        np.testing.assert_array_equal(knn.mean_knn_dists(pts, 25, cell, runs), ref)  # the runs one after another
     # a cell far below the fit sends most points to the ball search, which then reads other runs' results
     small = cell / 3
-    np.testing.assert_array_equal(knn.mean_knn_dists(pts, 25, small, 3), reference_means(pts, 25, small))
-    np.testing.assert_array_equal(statistical_outlier_mask(pts, 25, 1.0, threads=2),
+    np.testing.assert_array_equal(knn.mean_knn_dists(pts, 25, small, 3, thread_map(3)), reference_means(pts, 25, small))
+    np.testing.assert_array_equal(statistical_outlier_mask(pts, 25, 1.0, threads=2, parallel=thread_map(2)),
                                   statistical_outlier_mask(pts, 25, 1.0))
 
 
@@ -445,7 +447,7 @@ def test_threaded_calls_from_several_threads_do_not_share_scratch() -> None:
     results: list[bool] = []
 
     def work(c: np.ndarray, ref: np.ndarray) -> None:
-        results.extend(bool(np.array_equal(knn.mean_knn_dists(c, 25, 0.04, 2), ref)) for _ in range(4))
+        results.extend(bool(np.array_equal(knn.mean_knn_dists(c, 25, 0.04, 2, thread_map(2)), ref)) for _ in range(4))
 
     workers = [threading.Thread(target=work, args=(c, r)) for c, r in zip(clouds, refs, strict=True)]
     for th in workers:
@@ -456,15 +458,17 @@ def test_threaded_calls_from_several_threads_do_not_share_scratch() -> None:
 
 
 def test_vg_sor_profile_with_two_threads_finds_the_same_target() -> None:
-    from follow.perception import make_pipeline
     from follow.profile import load_profile
+    from follow.sessions.engine import EngineCore
 
     frame = render_frame(CameraConfig(scenario="lissajous", seed=3), 3.5)
-    one = load_profile("vg_sor").perception
-    two = load_profile("vg_sor", ["perception.sor.threads=2"]).perception
-    assert (one.sor.threads, two.sor.threads) == (1, 2)
-    a = make_pipeline(one, frame.info).process(frame)
-    b = make_pipeline(two, frame.info).process(frame)
+    one = load_profile("vg_sor")
+    two = load_profile("vg_sor", ["perception.sor.threads=2"])
+    assert (one.perception.sor.threads, two.perception.sor.threads) == (1, 2)
+    q0 = np.radians(one.robot.q_start_deg)
+    engines = [EngineCore(p, frame.info, q0, 0.0) for p in (one, two)]
+    assert engines[0].pipeline.parallel is None and engines[1].pipeline.parallel is not None
+    a, b = (e.pipeline.process(frame) for e in engines)
     assert a.stage_points == b.stage_points and a.stage_points["voxel"] > 20_000
     assert a.point_m is not None and b.point_m is not None
     np.testing.assert_array_equal(a.point_m, b.point_m)

@@ -178,7 +178,7 @@ def _exact_stages(crop: bool, threads: int = 1) -> Callable[[DepthFrame], tuple[
         vox = voxel_grid(pts, LEAF_M)
         t1 = time.perf_counter()
         with _cores(threads):
-            kept = take_rows(vox, statistical_outlier_mask(vox, SOR_K, SOR_STD, threads=threads, parallel=parallel))
+            kept = take_rows(vox, statistical_outlier_mask(vox, SOR_K, SOR_STD, parallel=parallel))
         t2 = time.perf_counter()
         return {"voxel": (t1 - t0) * 1e3, "sor": (t2 - t1) * 1e3}, raw_nearest(kept)
 
@@ -395,7 +395,6 @@ def exact_vs_pcl(frames: list[DepthFrame], console: Console, repeats: int = 7) -
                         f"{len(frames)} frames × {repeats}, one core")
     for col in ("frame", "VG", "SOR", "VG+SOR", "PCL VG", "PCL SOR", "PCL VG+SOR", "× PCL (VG+SOR)", "× PCL (SOR)"):
         table.add_column(col, justify="right")
-    threaded: dict[str, float] = {}
     for crop in (True, False):
         chain, chain2 = _exact_stages(crop), _exact_stages(crop, threads=SOR_THREADS)
         chain(frames[0])
@@ -433,12 +432,11 @@ def exact_vs_pcl(frames: list[DepthFrame], console: Console, repeats: int = 7) -
             cells += ["", "", "", "", ""]
         table.add_row(*cells)
         print(line)
-        threaded[where] = float(np.median(ours2["sor"]))
-        found[f"{where} ms, SOR on {SOR_THREADS} threads"] = float(np.median(ours2["total"]))
+        vg2, sor2, tot2 = (float(np.median(ours2[key])) for key in ("voxel", "sor", "total"))
+        found[f"{where} ms, SOR on {SOR_THREADS} threads"] = tot2
+        same = "the same nearest point every time" if differ == 0 else f"A DIFFERENT NEAREST POINT {differ} times"
         print(f"VG+SOR exact {where} frame ms, SOR on {SOR_THREADS} threads (perception.sor.threads: "
-              f"{SOR_THREADS}): {np.median(ours2['total']):.2f} (VG {np.median(ours2['voxel']):.2f}, SOR "
-              f"{threaded[where]:.2f}; " + ("the same nearest point every time)" if differ == 0 else
-                                             f"A DIFFERENT NEAREST POINT {differ} times)"))
+              f"{SOR_THREADS}): {tot2:.2f} (VG {vg2:.2f}, SOR {sor2:.2f}; {same})")
     console.print(table)
     return found
 

@@ -26,7 +26,8 @@ import contextvars
 import functools
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 from numba import njit
@@ -445,23 +446,34 @@ def _run_work(n: int, count: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarr
 
 # below this many points a second run costs more than it saves
 RUN_MIN_POINTS = 4096
-# runs the zero-argument calls at once and returns their results in order (the caller's threads: the kernels release
-# the GIL; this module starts none)
-Parallel = Callable[[Sequence[Callable[[], Any]]], list[Any]]
 
 
-def _in_turn(calls: Sequence[Callable[[], Any]]) -> list[Any]:
-    return [call() for call in calls]
+class Parallel(Protocol):
+    """Runs zero-argument calls at once, ``threads`` of them, and returns their results in order. The caller supplies
+    it (``follow.sessions.threads.thread_map``): the kernels release the GIL, and this module starts no threads."""
+
+    @property
+    def threads(self) -> int: ...
+
+    def __call__(self, calls: Sequence[Callable[[], Any]]) -> list[Any]: ...
 
 
-def mean_knn_dists(pts: Float32Array, k: int, cell: float, runs: int = 1,
-                   parallel: Parallel | None = None) -> Float32Array:
+@dataclass(frozen=True)
+class InTurn:
+    """A :class:`Parallel` that runs the calls one after another: the same split into ``threads`` runs, on this thread."""
+
+    threads: int = 1
+
+    def __call__(self, calls: Sequence[Callable[[], Any]]) -> list[Any]:
+        return [call() for call in calls]
+
+
+def mean_knn_dists(pts: Float32Array, k: int, cell: float, parallel: Parallel | None = None) -> Float32Array:
     """For every point of ``pts`` (n ≥ k + 1, ``(n, 3)`` C-contiguous float32, finite), PCL's mean distance to its k
     nearest other points, with cubes of side ``cell`` (m; any value gives the same result).
 
-    ``runs`` > 1 splits the sorted points into that many runs, given to ``parallel`` (threads of the caller's; without
-    it the runs go one after another): the blocks first, then, once every run's blocks are done, the balls. The
-    result is the same at any number of runs."""
+    With ``parallel``, the sorted points are split into ``parallel.threads`` runs searched at once: the blocks first,
+    then, once every run's blocks are done, the balls. The result is the same at any number of runs."""
     n = pts.shape[0]
     origin, dims = _grid_dims(pts, cell)
     ncell = int(dims[0]) * int(dims[1]) * int(dims[2])
@@ -473,8 +485,7 @@ def mean_knn_dists(pts: Float32Array, k: int, cell: float, runs: int = 1,
     _sort_into(pts, cell, origin, dims, cstart, rows, order, xs, ys, zs, keys, skeys)
     out = np.empty(n, np.float32)
     guess = np.float32(cell * cell)
-    runs = max(1, min(int(runs), n // RUN_MIN_POINTS))
-    each = parallel or _in_turn
+    runs = 1 if parallel is None else max(1, min(int(parallel.threads), n // RUN_MIN_POINTS))
 
     sets = [(f, i, sc), *_run_work(n, runs - 1)]
 
@@ -494,7 +505,8 @@ def mean_knn_dists(pts: Float32Array, k: int, cell: float, runs: int = 1,
     if runs == 1:
         balls(*blocks(0))
         return out
-    done = each([functools.partial(blocks, r) for r in range(runs)])
+    assert parallel is not None
+    done = parallel([functools.partial(blocks, r) for r in range(runs)])
     # the unproven points gather where the cloud is sparse: dealt out again in equal shares
     pend_all = np.concatenate([scratch[8][:npend] for scratch, npend in done])
     ptg_all = np.concatenate([scratch[6][:npend] for scratch, npend in done])
@@ -504,7 +516,7 @@ def mean_knn_dists(pts: Float32Array, k: int, cell: float, runs: int = 1,
         scratch[8][: b - a] = pend_all[a:b]
         scratch[6][: b - a] = ptg_all[a:b]
         shares.append((scratch, b - a))
-    each([functools.partial(balls, *d) for d in shares])
+    parallel([functools.partial(balls, *d) for d in shares])
     return out
 
 

@@ -23,14 +23,13 @@ BRUTE_FORCE_MAX_POINTS = 64  # below this the brute force is as fast, and also s
 CELL_SAMPLES = 12  # points whose k-th neighbour distance (in a subsample) sizes the grid (speed only)
 
 
-def sor_mean_distances(cloud: Float32Array, k: int, threads: int = 1,
+def sor_mean_distances(cloud: Float32Array, k: int,
                        parallel: knn.Parallel | None = None) -> tuple[Float32Array, BoolArray]:
     """Per-point mean distance (m, float32) to its ``k`` nearest other points, and which points were valid.
 
     Invalid (non-finite) points get 0, as in PCL. With fewer than ``k + 1`` finite points the mean is over the
-    neighbours that exist (PCL reads past its result there). ``threads``: how many runs of the points ``parallel``
-    (the caller's threads, see :func:`follow.perception.knn.mean_knn_dists`) searches at once; the same result at any
-    count.
+    neighbours that exist (PCL reads past its result there). ``parallel``: the caller's threads that search at once
+    (see :func:`follow.perception.knn.mean_knn_dists`); the same result with any.
     """
     if k < 1:
         raise ValueError(f"k must be ≥ 1, got {k}")
@@ -47,7 +46,7 @@ def sor_mean_distances(cloud: Float32Array, k: int, threads: int = 1,
     else:
         # over every stride-th point: its (k // stride)-th neighbour lies about as far as the k-th in the whole cloud
         r_k = float(knn.kth_radius(good, k, CELL_SAMPLES))
-        means = knn.mean_knn_dists(good, k, knn.knn_cell_m(good, k, r_k), threads, parallel)
+        means = knn.mean_knn_dists(good, k, knn.knn_cell_m(good, k, r_k), parallel)
         if every:
             return means, ok
         out[ok] = means
@@ -88,13 +87,12 @@ def sor_threshold(distances: Float32Array, valid: BoolArray, std_mul: float) -> 
 
 
 def statistical_outlier_mask(cloud: Float32Array, k: int, std_mul: float, *, negative: bool = False,
-                             threads: int = 1, parallel: knn.Parallel | None = None) -> BoolArray:
+                             parallel: knn.Parallel | None = None) -> BoolArray:
     """PCL StatisticalOutlierRemoval (meanK = ``k``, stddev multiplier ``std_mul``): True for kept points.
 
-    ``negative`` returns the outliers instead (PCL ``setNegative``); ``threads``, ``parallel`` as in
-    :func:`sor_mean_distances`.
+    ``negative`` returns the outliers instead (PCL ``setNegative``); ``parallel`` as in :func:`sor_mean_distances`.
     """
-    distances, valid = sor_mean_distances(cloud, k, threads, parallel)
+    distances, valid = sor_mean_distances(cloud, k, parallel)
     # comparisons with a NaN threshold are false in C++ too: then every point is kept
     return np.asarray(_keep_mask(distances, int(np.count_nonzero(valid)), float(std_mul), bool(negative)))
 

@@ -79,8 +79,8 @@ class Pipeline:
         info: intrinsics of the frames to come; a frame of another size gives a Detection with no target.
         timer: a clock in seconds (e.g. ``time.perf_counter``) for ``stage_ms``; None disables timing.
         keep_cloud: also return the filtered cloud in ``Detection.cloud_m`` (for ``follow filter``).
-        parallel: runs calls at once on the caller's threads (``follow.sessions.threads.thread_map``), for the SOR
-            search's ``perception.sor.threads``; None searches on the calling thread alone.
+        parallel: the caller's threads for the SOR search (``follow.sessions.threads.thread_map`` of
+            ``perception.sor.threads``); None searches on the calling thread alone.
     """
 
     def __init__(self, config: PerceptionConfig, info: CameraInfo, timer: Timer | None = None,
@@ -265,8 +265,7 @@ def _filter_and_pick(pts: Float32Array, c: PerceptionConfig, density: Callable[[
         clock.lap("ror")
     if c.sor.enabled:
         if len(pts):
-            pts = take_rows(pts, statistical_outlier_mask(pts, c.sor.k, c.sor.std_mul, threads=c.sor.threads,
-                                                          parallel=parallel))
+            pts = take_rows(pts, statistical_outlier_mask(pts, c.sor.k, c.sor.std_mul, parallel=parallel))
         points["sor"] = len(pts)
         clock.lap("sor")
     if c.nearest.method == "raw":

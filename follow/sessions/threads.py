@@ -1,7 +1,7 @@
 """Helper threads for the compiled kernels that release the GIL (today the exact SOR search, ``perception.sor.threads``).
 
 The pure core starts no threads: it takes a parallel map injected by the caller, as it takes its clock.
-``thread_map(workers)`` is that map: it runs the calls at once, the calling thread doing the first, on a process-wide
+``thread_map(threads)`` is that map: it runs the calls at once, the calling thread doing the first, on a process-wide
 pool of helper threads that grows to the largest count asked for.
 """
 
@@ -10,9 +10,8 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Any
-
-from follow.perception.knn import Parallel
 
 _POOL: tuple[ThreadPoolExecutor, int] | None = None  # the helper threads and how many
 _POOL_LOCK = threading.Lock()
@@ -27,16 +26,21 @@ def _pool(workers: int) -> ThreadPoolExecutor:
         return _POOL[0]
 
 
-def thread_map(threads: int) -> Parallel | None:
-    """A parallel map over ``threads`` threads (this one and ``threads − 1`` helpers), or None for one thread."""
-    if threads <= 1:
-        return None
+@dataclass(frozen=True)
+class ThreadMap:
+    """A :class:`follow.perception.knn.Parallel` over ``threads`` threads: this one runs the first call, helper
+    threads the others."""
 
-    def run(calls: Sequence[Callable[[], Any]]) -> list[Any]:
+    threads: int
+
+    def __call__(self, calls: Sequence[Callable[[], Any]]) -> list[Any]:
         if len(calls) <= 1:
             return [call() for call in calls]
-        helpers = [_pool(threads - 1).submit(call) for call in calls[1:]]
+        helpers = [_pool(self.threads - 1).submit(call) for call in calls[1:]]
         first = calls[0]()
         return [first, *(h.result() for h in helpers)]
 
-    return run
+
+def thread_map(threads: int) -> ThreadMap | None:
+    """The parallel map for ``threads`` threads, or None for one (the pure core then runs on the calling thread)."""
+    return ThreadMap(threads) if threads > 1 else None

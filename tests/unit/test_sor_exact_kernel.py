@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -340,6 +342,15 @@ def cells(pts: np.ndarray, k: int) -> list[float]:
     return [base, base * 0.3, base * 2.5]
 
 
+def _in_threads(target: Callable[..., None], args: list[tuple[Any, ...]]) -> None:
+    """Run ``target`` once per argument tuple, each on its own thread, all at once; wait for them all."""
+    workers = [threading.Thread(target=target, args=a) for a in args]
+    for th in workers:
+        th.start()
+    for th in workers:
+        th.join()
+
+
 # ---------------------------------------------------------------- tests
 
 
@@ -402,11 +413,7 @@ def test_work_arrays_are_reused_safely_across_calls_and_threads() -> None:
     def work(pts: np.ndarray, k: int, cell: float, ref: np.ndarray) -> None:
         results.extend(bool(np.array_equal(knn.mean_knn_dists(pts, k, cell), ref)) for _ in range(5))
 
-    threads = [threading.Thread(target=work, args=a) for a in ((big, 25, 0.03, ref_big), (small, 7, 0.05, ref_small))]
-    for th in threads:
-        th.start()
-    for th in threads:
-        th.join()
+    _in_threads(work, [(big, 25, 0.03, ref_big), (small, 7, 0.05, ref_small)])
     assert results == [True] * 10
 
 
@@ -431,12 +438,12 @@ def test_threads_give_the_same_means(scenario: str, t_s: float, crop: bool) -> N
     cell = cells(pts, 25)[0]
     ref = reference_means(pts, 25, cell)
     for runs in (2, 3, 7):
-        np.testing.assert_array_equal(knn.mean_knn_dists(pts, 25, cell, runs, thread_map(runs)), ref)
-        np.testing.assert_array_equal(knn.mean_knn_dists(pts, 25, cell, runs), ref)  # the runs one after another
+        np.testing.assert_array_equal(knn.mean_knn_dists(pts, 25, cell, thread_map(runs)), ref)
+        np.testing.assert_array_equal(knn.mean_knn_dists(pts, 25, cell, knn.InTurn(runs)), ref)  # one after another
     # a cell far below the fit sends most points to the ball search, which then reads other runs' results
     small = cell / 3
-    np.testing.assert_array_equal(knn.mean_knn_dists(pts, 25, small, 3, thread_map(3)), reference_means(pts, 25, small))
-    np.testing.assert_array_equal(statistical_outlier_mask(pts, 25, 1.0, threads=2, parallel=thread_map(2)),
+    np.testing.assert_array_equal(knn.mean_knn_dists(pts, 25, small, thread_map(3)), reference_means(pts, 25, small))
+    np.testing.assert_array_equal(statistical_outlier_mask(pts, 25, 1.0, parallel=thread_map(2)),
                                   statistical_outlier_mask(pts, 25, 1.0))
 
 
@@ -447,13 +454,9 @@ def test_threaded_calls_from_several_threads_do_not_share_scratch() -> None:
     results: list[bool] = []
 
     def work(c: np.ndarray, ref: np.ndarray) -> None:
-        results.extend(bool(np.array_equal(knn.mean_knn_dists(c, 25, 0.04, 2, thread_map(2)), ref)) for _ in range(4))
+        results.extend(bool(np.array_equal(knn.mean_knn_dists(c, 25, 0.04, thread_map(2)), ref)) for _ in range(4))
 
-    workers = [threading.Thread(target=work, args=(c, r)) for c, r in zip(clouds, refs, strict=True)]
-    for th in workers:
-        th.start()
-    for th in workers:
-        th.join()
+    _in_threads(work, list(zip(clouds, refs, strict=True)))
     assert results == [True] * 8
 
 

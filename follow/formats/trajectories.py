@@ -16,17 +16,23 @@ from follow.formats.mcap_reader import index_mcap, iter_messages
 from follow.formats.topics import MCAP_MAGIC, REFERENCE_POSE_TOPIC
 
 RUN_TCP_TOPIC = "/follow/tcp_pose"
+RUN_TARGET_TOPIC = "/follow/target"
 
 
 def write_csv(path: str | Path, trajectory: Trajectory) -> None:
-    """Write ``t,x,y,z`` (seconds, metres) with a header row."""
+    """Write ``t,x,y,z`` (seconds, metres) with a header row; each of the trajectory's ``no_hand_t_s`` is a row
+    ``t,nan,nan,nan`` in time order (no hand in view then)."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
+    rows = [(float(t), f"{x:.6f}", f"{y:.6f}", f"{z:.6f}") for t, (x, y, z) in zip(trajectory.t_s, trajectory.p_m,
+                                                                                   strict=True)]
+    rows += [(float(t), "nan", "nan", "nan") for t in trajectory.no_hand_t_s]
+    rows.sort(key=lambda r: r[0])
     with open(p, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["t", "x", "y", "z"])
-        for t, (x, y, z) in zip(trajectory.t_s, trajectory.p_m, strict=True):
-            w.writerow([f"{t:.6f}", f"{x:.6f}", f"{y:.6f}", f"{z:.6f}"])
+        for t, *xyz in rows:
+            w.writerow([f"{t:.6f}", *xyz])
 
 
 def _read_csv(path: Path) -> Trajectory:
@@ -42,7 +48,9 @@ def _read_csv(path: Path) -> Trajectory:
         data = np.array([[float(v) for v in r[:4]] for r in rows[1:] if r], dtype=np.float64).reshape(-1, 4)
     except ValueError as exc:
         raise RecordingError(f"{path}: a row is not numeric ({exc})", "every row needs four numbers t,x,y,z") from None
-    return Trajectory(data[:, 0], data[:, 1:4])
+    # a row of nan positions is a frame with no hand in view: kept apart, as its time, for the evaluation
+    no_hand = np.isfinite(data[:, 0]) & ~np.all(np.isfinite(data[:, 1:4]), axis=1)
+    return Trajectory(data[:, 0], data[:, 1:4], no_hand_t_s=data[no_hand, 0])
 
 
 def _read_tum(path: Path) -> Trajectory:
@@ -117,6 +125,20 @@ def load_joint_commands(run: str | Path, topic: str = "/follow/joint_command") -
         ts.append(rosmsg.stamp_of(msg))
         qs.append(np.asarray(msg.position, dtype=np.float64))
     return (np.array(ts), np.array(qs)) if ts else None
+
+
+def load_targets(run: str | Path, topic: str = RUN_TARGET_TOPIC) -> Trajectory | None:
+    """A run's targets: header stamps (s) and points (m, camera frame) of its PointStamped ``topic``, one per frame
+    that had a target. An MCAP with the topic but no message gives an empty trajectory; None when ``run`` is not an
+    MCAP or has no such topic (a CSV, a bag, an older run)."""
+    p = Path(run)
+    if not _is_mcap(p) or index_mcap(p).topics.get(topic) != rosmsg.POINT_STAMPED:
+        return None
+    ts, ps = [], []
+    for _, _, _, msg in iter_messages(p, {topic}):
+        ts.append(rosmsg.stamp_of(msg))
+        ps.append((msg.point.x, msg.point.y, msg.point.z))
+    return Trajectory(np.array(ts, dtype=np.float64), np.array(ps, dtype=np.float64).reshape(-1, 3))
 
 
 def load_arm_delay_ms(run: str | Path) -> float | None:

@@ -36,6 +36,7 @@ from cli.render import (
     console,
     err_console,
     evaluation_table,
+    person_table,
     print_json,
     progress_bar,
     session_table,
@@ -191,18 +192,25 @@ def evaluate_cmd(
              "--max-diff (evo_ape's numbers).")] = Association.interpolate,
     max_diff: Annotated[float, typer.Option("--max-diff", metavar="SECONDS",
                                             help="nearest: largest time gap of a pair, s.")] = DEFAULT_MAX_DIFF_S,
+    jump_threshold: Annotated[float, typer.Option(
+        "--jump-threshold", metavar="MM",
+        help="A target jump: a second difference of consecutive /follow/target points above this, mm.")] = 50.0,
     as_json: JsonOpt = False,
 ) -> None:
-    """Per-axis accuracy (100 − MAPE, thesis Eq. 4.2), RMSE, p95/max error (mm) and lag (s)."""
+    """Per-axis accuracy (100 − MAPE, thesis Eq. 4.2), RMSE, p95/max error (mm) and lag (s); what a person sees: the
+    arm's stillness where the reference rests (TCP path mm/s, peak-to-peak and std mm), the target's jumps, and its
+    targets in the reference's no-hand frames (CSV rows of nan)."""
     from follow.sessions.evaluate import evaluate_run
 
     result = evaluate_run(reference, run, ref_topic=ref_topic, run_topic=run_topic, max_lag_s=max_lag,
-                          association=associate.value, max_diff_s=max_diff, plot=plot)
+                          association=associate.value, max_diff_s=max_diff, plot=plot,
+                          jump_threshold_m=jump_threshold / 1000.0)
     if as_json:
         print_json(result.to_dict())
         return
     ev, smooth = result.evaluation, result.joints
     console.print(evaluation_table(ev, f"{run.name} vs {reference.name}"))
+    console.print(person_table(ev))
     arm_parts = []
     if result.peak_tcp_speed_m_s is not None:
         arm_parts.append(f"measured peak TCP speed {result.peak_tcp_speed_m_s:.3f} m/s")

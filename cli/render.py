@@ -81,12 +81,64 @@ def evaluation_table(ev: Evaluation, title: str = "Accuracy per axis") -> Table:
     return table
 
 
+DASH = "—"
+
+
+def _num(value: float | int | None, fmt: str = ".2f") -> str:
+    """A number, or "—" when there is none."""
+    return DASH if value is None else format(value, fmt)
+
+
+def person_cells(ev: Evaluation) -> list[str]:
+    """The cells of :data:`PERSON_COLUMNS` for one evaluation ("—": no rest window / no target stream)."""
+    st, jumps, hand = ev.stillness, ev.target_jumps, ev.hand
+    return [_num(st.path_mm_s if st else None, ".1f"), _num(st.p2p_max_mm if st else None),
+            _num(st.std_max_mm if st else None), DASH if jumps is None else f"{jumps.count}/{jumps.triples}",
+            _num(hand.target_frames_without_hand if hand else None, "d"),
+            _num(hand.target_coverage * 100 if hand and hand.target_coverage is not None else None, ".1f")]
+
+
+PERSON_COLUMNS = ("still path mm/s", "still p2p mm", "still std mm", "jumps", "targets w/o hand", "coverage %")
+
+
+def person_table(ev: Evaluation, title: str = "What a person sees") -> Table:
+    """The arm at the reference's rest (TCP path per second, peak-to-peak and std per axis, mm), the target's jumps
+    and its frames without a hand; "—" where the run has no rest window or no target stream."""
+    table = Table(title=title)
+    table.add_column("at rest / target", justify="left")
+    for col in ("X", "Y", "Z", "overall"):
+        table.add_column(col, justify="right")
+    st = ev.stillness
+    if st is None:
+        table.add_row("at rest", DASH, DASH, DASH, f"{DASH} no rest window (reference speed < 1 mm/s for > 0.5 s)")
+    else:
+        table.add_row("TCP path at rest, mm/s", "", "", "", f"{st.path_mm_s:.1f}")
+        table.add_row("peak-to-peak at rest, mm", *(f"{v:.2f}" for v in st.p2p_mm), f"{st.p2p_max_mm:.2f}")
+        table.add_row("std at rest, mm", *(f"{v:.2f}" for v in st.std_mm), f"{st.std_max_mm:.2f}")
+        table.add_row("rest time, s", "", "", "", f"{st.rest_s:.2f} in {st.windows} window(s)")
+    jumps, hand = ev.target_jumps, ev.hand
+    if jumps is None:
+        table.add_row("target jumps", "", "", "", f"{DASH} (no /follow/target stream)")
+    else:
+        frac = f" ({jumps.fraction * 100:.1f} %)" if jumps.fraction is not None else ""
+        table.add_row(f"target jumps > {jumps.threshold_mm:g} mm", "", "", "", f"{jumps.count} of {jumps.triples}{frac}")
+    if hand is not None:
+        table.add_row("reference frames without a hand", "", "", "", str(hand.no_hand_frames))
+        table.add_row("targets without a hand", "", "", "", _num(hand.target_frames_without_hand, "d"))
+        table.add_row("frames with a hand that got a target, %", "", "", "",
+                      _num(hand.target_coverage * 100 if hand.target_coverage is not None else None, ".1f"))
+    table.caption = ("at rest: where the reference moves < 1 mm/s, after 0.5 s of settling, on the arm's measured TCP; "
+                     "jumps: second differences of consecutive targets")
+    return table
+
+
 def comparison_table(rows: dict[str, Evaluation], peak_tcp_m_s: dict[str, float | None] | None = None,
                      arm_delay_ms: dict[str, float | None] | None = None) -> Table:
     """Accuracy per axis of several runs next to the thesis' numbers; with the arm's measured peak TCP speed (m/s)
-    and the command → motion delay it ran with (ms) when given."""
+    and the command → motion delay it ran with (ms) when given, and what a person sees (:func:`person_cells`)."""
     table = Table(title="Per-axis accuracy (100 − MAPE), %")
-    extra = [c for c, given in (("arm's peak TCP m/s", peak_tcp_m_s), ("arm delay ms", arm_delay_ms)) if given]
+    given = [c for c, values in (("arm's peak TCP m/s", peak_tcp_m_s), ("arm delay ms", arm_delay_ms)) if values]
+    extra = [*given, *PERSON_COLUMNS]
     for col in ("run", "X", "Y", "Z", "3-D RMSE mm", "lag ms", *extra):
         table.add_column(col, justify="right")
     for name, ev in rows.items():
@@ -96,7 +148,7 @@ def comparison_table(rows: dict[str, Evaluation], peak_tcp_m_s: dict[str, float 
             if values:
                 v = values.get(name)
                 cells.append("n/a" if v is None else f"{v:.3f}" if values is peak_tcp_m_s else f"{v:.1f}")
-        table.add_row(*cells)
+        table.add_row(*cells, *person_cells(ev))
     for name, (x, y, z) in THESIS_ACCURACY.items():
         table.add_row(f"[dim]{name}[/dim]", f"[dim]{x:.2f}[/dim]", f"[dim]{y:.2f}[/dim]", f"[dim]{z:.2f}[/dim]",
                       "", "[dim]140 (latency)[/dim]", *([""] * len(extra)))

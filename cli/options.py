@@ -132,6 +132,13 @@ class Objective(StrEnum):
     rmse_mm = "rmse_mm"
     lag_ms = "lag_ms"
     peak_tcp_speed_m_s = "peak_tcp_speed_m_s"
+    still_path_mm_s = "still_path_mm_s"
+    still_p2p_mm = "still_p2p_mm"
+    target_jump_fraction = "target_jump_fraction"
+    target_frames_without_hand = "target_frames_without_hand"
+    target_coverage = "target_coverage"
+    rmse_still_mm = "rmse_still_mm"
+    accuracy_still_pct = "accuracy_still_pct"
 
 
 # ---------------------------------------------------------------- options of several commands

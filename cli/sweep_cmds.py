@@ -28,8 +28,12 @@ KeepRunsOpt = Annotated[bool, typer.Option("--keep-runs", metavar=FLAG,
                                            help="Keep every run MCAP in DIR/runs/ (default: deleted).")]
 ObjectiveOpt = Annotated[Objective, typer.Option(
     "--objective", metavar="OBJECTIVE",
-    help=f"Ranking, at each configuration's worst recording: {choices(Objective)} (worst_accuracy_pct, the default: "
-         "the worst axis).")]
+    help=f"Ranking, at each configuration's worst recording: {choices(Objective)}. worst_accuracy_pct (the default): "
+         "the worst axis; still_*: the arm where the reference rests (TCP path mm/s, largest peak-to-peak mm); "
+         "target_*: jumps of the target, targets without a hand, frames with a hand that got one; accuracy and "
+         "stillness together: rmse_still_mm = rmse_mm + still_p2p_mm (both mm), accuracy_still_pct = "
+         "worst_accuracy_pct − 0.05 × still_path_mm_s (a recording without a rest window adds no stillness term). "
+         "A configuration without the value ranks last.")]
 
 
 def sweep_cmd(
@@ -95,7 +99,7 @@ def tune_cmd(
 
 
 def _cell(value: float | None, digits: int = 2) -> str:
-    return "n/a" if value is None else f"{value:.{digits}f}"
+    return "—" if value is None else f"{value:.{digits}f}"
 
 
 def _render(summary: Any, as_json: bool) -> None:
@@ -109,15 +113,19 @@ def _render(summary: Any, as_json: bool) -> None:
                             f"on {summary.executor}; ranked by {spec.objective} at the worst recording")
         short = [k.rsplit(".", 1)[-1] for k in spec.keys]
         heads = short if len(set(short)) == len(short) else spec.keys
-        for col in ("rank", *heads, "worst axis %", "X %", "Y %", "Z %", "RMSE mm", "lag ms", "ok"):
+        for col in ("rank", *heads, "objective", "worst axis %", "X %", "Y %", "Z %", "RMSE mm", "lag ms",
+                    "still path mm/s", "still p2p mm", "jumps %", "ok"):
             table.add_column(col, justify="right")
         for c in summary.configurations[:20]:
             m = c.mean
-            table.add_row(str(c.rank), *(c.overrides.get(k, "") for k in spec.keys),
+            jumps = m.get("target_jump_fraction")
+            table.add_row(str(c.rank), *(c.overrides.get(k, "") for k in spec.keys), _cell(c.objective, 3),
                           _cell(c.worst["worst_accuracy_pct"]), _cell(m["accuracy_x_pct"]), _cell(m["accuracy_y_pct"]),
                           _cell(m["accuracy_z_pct"]), _cell(m["rmse_mm"]), _cell(m["lag_ms"], 1),
-                          f"{c.ok}/{c.ok + c.failed}")
-        table.caption = "X/Y/Z %, RMSE and lag: means over the recordings; worst axis: the lowest axis of any recording"
+                          _cell(m.get("still_path_mm_s"), 1), _cell(m.get("still_p2p_mm")),
+                          _cell(jumps * 100 if jumps is not None else None, 1), f"{c.ok}/{c.ok + c.failed}")
+        table.caption = ("X/Y/Z %, RMSE, lag, stillness at rest and jumps: means over the recordings (— : none had a rest "
+                         "window or a target stream); worst axis: the lowest axis of any recording")
         console.print(table)
         console.print(f"ran {summary.ran} unit(s), {summary.resumed} from the journal; wrote "
                       + ", ".join(str(p) for k, p in summary.files.items() if k != "journal"))

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from follow.evaluate import Evaluation, evaluate
-from follow.formats.trajectories import RUN_TCP_TOPIC, load_trajectory, run_peak_tcp_speed_m_s
+from follow.formats.trajectories import RUN_TCP_TOPIC, load_targets, load_trajectory, run_peak_tcp_speed_m_s
 from follow.profile import load_profile
 from follow.sessions.engine import SessionSummary, replay
 from follow.sessions.plots import plot_axes
@@ -27,7 +27,8 @@ DEMO_RUNS: dict[str, tuple[str, list[str]]] = {
 
 @dataclass
 class DemoResult:
-    """Paths and scores of the demo."""
+    """Paths and scores of the demo (each evaluation with its stillness at rest, target jumps and targets without a
+    hand)."""
 
     recording: RecordSummary
     runs: dict[str, SessionSummary] = field(default_factory=dict)
@@ -57,7 +58,7 @@ def run_demo(out_dir: str | Path, runs: dict[str, tuple[str, list[str]]] | None 
         result.runs[name] = replay(profile, rec_path, run_path, force=True,
                                    progress=progress(f"replay {name}") if progress else None)
         robot = load_trajectory(run_path, RUN_TCP_TOPIC)
-        ev = evaluate(reference, robot)
+        ev = evaluate(reference, robot, targets=load_targets(run_path))
         result.evaluations[name] = ev
         result.peak_tcp_speed_m_s[name] = run_peak_tcp_speed_m_s(run_path, robot)
         result.plots[name] = plot_axes(reference, robot, ev, out / f"{scenario}.{name}.png", title=f"{scenario}, {name}")

@@ -21,7 +21,15 @@ from typing import IO, Any
 import yaml
 
 from follow.sweep.executors import Executor
-from follow.sweep.spec import OBJECTIVES, SweepError, SweepSpec, configuration_profile, freeze, reference_for
+from follow.sweep.spec import (
+    OBJECTIVES,
+    STILL_PATH_COST_PCT_PER_MM_S,
+    SweepError,
+    SweepSpec,
+    configuration_profile,
+    freeze,
+    reference_for,
+)
 from follow.sweep.unit import DETERMINISTIC_METRICS, METRICS, UnitTask, run_unit
 
 JOURNAL = "journal.jsonl"
@@ -31,8 +39,10 @@ SUMMARY = "summary.csv"
 BEST = "best.yaml"
 # what the summary aggregates per configuration (mean and worst over its recordings)
 SUMMARY_METRICS = ("worst_accuracy_pct", "accuracy_x_pct", "accuracy_y_pct", "accuracy_z_pct", "rmse_mm", "lag_ms",
-                   "peak_tcp_speed_m_s", "arm_delay_ms", "perception_mean_ms")
-LARGER_IS_BETTER = {m: m.endswith("_pct") for m in SUMMARY_METRICS}
+                   "peak_tcp_speed_m_s", "arm_delay_ms", "perception_mean_ms",
+                   "still_path_mm_s", "still_p2p_mm", "target_jump_fraction", "target_frames_without_hand",
+                   "target_coverage", "rmse_still_mm", "accuracy_still_pct")
+LARGER_IS_BETTER = {m: OBJECTIVES.get(m, m.endswith("_pct")) for m in SUMMARY_METRICS}
 Progress = Callable[[int, int], None]
 
 
@@ -144,6 +154,24 @@ def _per_recording_worst_accuracy(metrics: dict[str, Any]) -> float | None:
     return min(present) if present else None
 
 
+def combined_metrics(metrics: dict[str, Any]) -> dict[str, float | None]:
+    """One recording's derived scores, from its results.csv metrics:
+
+    - ``worst_accuracy_pct``: its lowest per-axis accuracy (%);
+    - ``rmse_still_mm`` = ``rmse_mm`` + ``still_p2p_mm``: the 3-D error in motion plus the arm's largest wobble at
+      rest, both millimetres, so no weight is chosen (lower is better);
+    - ``accuracy_still_pct`` = ``worst_accuracy_pct`` − :data:`~follow.sweep.spec.STILL_PATH_COST_PCT_PER_MM_S` ×
+      ``still_path_mm_s``: accuracy less 0.05 points per mm/s of TCP path at rest (higher is better).
+
+    Without a rest window (no ``still_*`` value) the stillness term is 0; without the accuracy term, None.
+    """
+    worst = _per_recording_worst_accuracy(metrics)
+    rmse, p2p, path = metrics.get("rmse_mm"), metrics.get("still_p2p_mm"), metrics.get("still_path_mm_s")
+    return {"worst_accuracy_pct": worst,
+            "rmse_still_mm": None if rmse is None else float(rmse) + float(p2p or 0.0),
+            "accuracy_still_pct": None if worst is None else float(worst) - STILL_PATH_COST_PCT_PER_MM_S * float(path or 0.0)}
+
+
 def prepare_dir(out_dir: Path, spec: SweepSpec, resume: bool) -> None:
     """Create ``out_dir`` or check it may be (re)used: a folder holding a sweep needs ``--resume`` and the same spec."""
     spec_path, journal = out_dir / SPEC_FILE, out_dir / JOURNAL
@@ -221,8 +249,7 @@ def write_results(out_dir: Path, spec: SweepSpec, entries: dict[str, dict[str, A
     maximize = OBJECTIVES[spec.objective]
     results = []
     for ci, units in by_config.items():
-        ok = [u["metrics"] | {"worst_accuracy_pct": _per_recording_worst_accuracy(u["metrics"])}
-              for u in units if u["status"] == "ok"]
+        ok = [u["metrics"] | combined_metrics(u["metrics"]) for u in units if u["status"] == "ok"]
         failed = len(units) - len(ok)
         res = ConfigResult(ci, overrides[ci], len(ok), failed, None)
         for m in SUMMARY_METRICS:

@@ -25,7 +25,16 @@ SPEC_VERSION = 1
 OBJECTIVES: dict[str, bool] = {
     "worst_accuracy_pct": True, "accuracy_x_pct": True, "accuracy_y_pct": True, "accuracy_z_pct": True,
     "rmse_mm": False, "lag_ms": False, "peak_tcp_speed_m_s": False,
+    # what a person sees (results.csv's columns of the same names; no value, hence no score, without a rest window
+    # or a target stream)
+    "still_path_mm_s": False, "still_p2p_mm": False, "target_jump_fraction": False,
+    "target_frames_without_hand": False, "target_coverage": True,
+    # accuracy and stillness together (follow.sweep.core.combined_metrics): a recording without a rest window
+    # adds no stillness term
+    "rmse_still_mm": False, "accuracy_still_pct": True,
 }
+# accuracy_still_pct: percentage points of worst-axis accuracy one mm/s of TCP path at rest costs
+STILL_PATH_COST_PCT_PER_MM_S = 0.05
 
 
 class SweepError(FollowError):

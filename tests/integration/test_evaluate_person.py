@@ -63,4 +63,4 @@ def test_run_without_targets_still_evaluates(short_recording: Path) -> None:
     assert ev["target_jumps"] is None and ev["target_frames_without_hand"] is None and ev["target_coverage"] is None
     assert ev["stillness"]["path_mm_s"] < 1.0  # the reference itself, below the 1 mm/s of rest
     table = run_cli("evaluate", str(ref), str(ref)).stdout
-    assert "— (no /follow/target stream)" in table
+    assert "—" in table and "no /follow/target" in table

@@ -62,8 +62,12 @@ def test_local_grid_rows_ranking_and_files(local: tuple[Path, dict[str, Any]], r
     rows = _rows(out / "results.csv")
     assert list(rows[0])[:4] == ["config", "recording", *KEYS]
     for col in ("accuracy_x_pct", "accuracy_y_pct", "accuracy_z_pct", "rmse_mm", "lag_ms", "peak_tcp_speed_m_s",
-                "arm_delay_ms", "perception_mean_ms", "status", "error"):
+                "arm_delay_ms", "perception_mean_ms", "status", "error", "still_path_mm_s", "still_p2p_mm",
+                "target_jumps", "target_frames_without_hand"):
         assert col in rows[0]
+    # the lissajous recordings start still: every row has a rest window and a target stream
+    assert all(0 < float(r["still_path_mm_s"]) < 200 and float(r["still_rest_s"]) > 0.3 for r in rows)
+    assert all(r["target_frames_without_hand"] == "0" and float(r["target_coverage"]) > 0.95 for r in rows)
     assert [(r["config"], r["recording"]) for r in rows] == [(str(c), f"liss{i}.mcap") for c in range(4) for i in (1, 2)]
     assert [(r[KEYS[0]], r[KEYS[1]]) for r in rows[::2]] == [("0", "0"), ("0", "0.05"), ("0.03", "0"), ("0.03", "0.05")]
     assert all(r["status"] == "ok" and r["error"] == "" for r in rows)
@@ -119,6 +123,12 @@ def _matches(row: dict[str, str], ev: dict[str, Any], session: dict[str, Any]) -
     assert float(row["peak_tcp_speed_m_s"]) == ev["peak_tcp_speed_m_s"]
     assert float(row["arm_delay_ms"]) == session["arm_delay_ms"]  # SessionSummary.arm_delay_ms
     assert int(row["frames"]) == session["frames"] and int(row["targets"]) == session["targets"]
+    still, jumps = ev["stillness"], ev["target_jumps"]  # what a person sees: the same figures as follow evaluate's
+    assert float(row["still_path_mm_s"]) == still["path_mm_s"] and float(row["still_p2p_mm"]) == still["p2p_max_mm"]
+    assert float(row["still_std_mm"]) == still["std_max_mm"] and float(row["still_rest_s"]) == still["rest_s"]
+    assert int(row["target_jumps"]) == jumps["count"] and float(row["target_jump_fraction"]) == jumps["fraction"]
+    assert int(row["target_frames_without_hand"]) == ev["target_frames_without_hand"] == 0
+    assert float(row["target_coverage"]) == ev["target_coverage"]
 
 
 def test_best_yaml_checks_and_replays_to_its_row(local: tuple[Path, dict[str, Any]], recs: list[Path],

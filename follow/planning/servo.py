@@ -137,10 +137,15 @@ class ServoPlanner:
 
     def _step(self) -> Result:
         try:
-            return self._otg.update(self._inp, self._out)
+            result = self._otg.update(self._inp, self._out)
         except RuckigError as exc:  # invalid input (e.g. a limit below a target velocity)
             log.debug("ruckig: %s", exc)
             return Result.ErrorInvalidInput
+        if result in _STEPPED and not all(map(math.isfinite, self._out.new_position)):
+            # ruckig 0.19 can answer a joint a few ulp from its target, at rest, with a NaN position (the envelope
+            # then halted the arm for good; a still, smoothed goal did it): a failed step, so the fallbacks run instead
+            return Result.ErrorSynchronizationCalculation
+        return result
 
     def update(self, q_actual_rad: FloatArray, t_s: float) -> FloatArray:
         """One ruckig step toward the target, rad."""

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -305,7 +306,9 @@ def rays(info: CameraInfo) -> tuple[Float32Array, Float32Array]:
     return sx, sy
 
 
-def _composite(depth: Float32Array, prims: list[Primitive], info: CameraInfo, restrict: bool) -> None:
+def composite_min_m(depth: Float32Array, prims: Sequence[Primitive], info: CameraInfo, restrict: bool) -> None:
+    """Lower ``depth`` (m, (H, W) float32, in place) to each primitive's first hit; ``restrict`` ray-casts each one
+    only inside its :func:`pixel_bbox` (the same image, faster)."""
     sx, sy = rays(info)
     for prim in prims:
         window = pixel_bbox(prim, info) if restrict else (0, info.height, 0, info.width)
@@ -316,11 +319,14 @@ def _composite(depth: Float32Array, prims: list[Primitive], info: CameraInfo, re
         np.minimum(view, prim.hit_z(sx[v0:v1, u0:u1], sy[v0:v1, u0:u1]), out=view)
 
 
+_composite = composite_min_m  # the name the bench and older tests use
+
+
 @functools.lru_cache(maxsize=8)
 def static_depth_m(info: CameraInfo) -> Float32Array:
     """Cached clean depth (m, +inf where nothing) of the static scene (read-only (H, W) float32)."""
     depth = np.full((info.height, info.width), _INF, dtype=np.float32)
-    _composite(depth, static_primitives(), info, restrict=False)
+    composite_min_m(depth, static_primitives(), info, restrict=False)
     depth.flags.writeable = False
     return depth
 
@@ -331,5 +337,5 @@ def render_depth_m(tip_m: ArrayLike, info: CameraInfo, *, restrict: bool = True)
     ``restrict=False`` ray-casts the moving parts over the whole image (the slow reference the bench compares with).
     """
     depth = static_depth_m(info).copy()
-    _composite(depth, moving_primitives(tip_m), info, restrict)
+    composite_min_m(depth, moving_primitives(tip_m), info, restrict)
     return depth

@@ -2,8 +2,9 @@
 
 Frames have the Kinect v2 "sd" geometry (512×424, :meth:`CameraInfo.kinect2_sd`), ``uint16`` millimetres, and carry
 the ground-truth fingertip (``DepthFrame.true_tip_m``, optical frame, m; see :mod:`follow.cameras.scene` for its
-definition). Frame k is stamped ``k / fps_hz`` and rendered at that time; its noise is drawn from a generator seeded
-by ``(seed, k)`` alone, so any frame can be reproduced on its own (:func:`render_frame`).
+definition; None in the frames of a five-finger scenario with no hand in view, :mod:`follow.cameras.hand`). Frame k
+is stamped ``k / fps_hz`` and rendered at that time; its noise is drawn from a generator seeded by ``(seed, k)`` alone, so any
+frame can be reproduced on its own (:func:`render_frame`).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from follow.cameras.hand import nearest_point_m, render_state_depth_m
 from follow.cameras.kinect_noise import apply_kinect_noise
 from follow.cameras.scenarios import get_scenario
 from follow.cameras.scene import rays, render_depth_m
@@ -32,15 +34,21 @@ def frame_count(config: CameraConfig) -> int:
 
 
 def _render(config: CameraConfig, info: CameraInfo, t_s: float, index: int) -> DepthFrame:
-    tip = get_scenario(config.scenario).tip_m(t_s)[0]
-    clean = render_depth_m(tip, info)
+    scenario = get_scenario(config.scenario)
+    tip = scenario.tip_m(t_s)[0]
+    state = scenario.state_at(t_s)
+    clean = render_depth_m(tip, info) if state is None else render_state_depth_m(state, info)
+    visible = bool(np.all(np.isfinite(tip)))
+    # Speckles land nearer than the tip; with no hand in view, nearer than whatever is nearest.
+    near = tip if visible else nearest_point_m(clean, info)
     sx, sy = rays(info)
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, index]))
-    depth_m, stats = apply_kinect_noise(clean, sx, sy, tip, rng, config.noise_scale)
+    depth_m, stats = apply_kinect_noise(clean, sx, sy, near, rng, config.noise_scale)
     depth_mm = np.rint(depth_m * np.float32(1.0 / DEPTH_UNIT_M)).astype(np.uint16)
     meta = {"flying_px": float(stats.flying_px), "dropout_px": float(stats.dropout_px),
             "speckle_px": float(stats.speckle_px)}
-    return DepthFrame(stamp_s=t_s, depth=depth_mm, depth_unit_m=DEPTH_UNIT_M, info=info, true_tip_m=tip,
+    return DepthFrame(stamp_s=t_s, depth=depth_mm, depth_unit_m=DEPTH_UNIT_M, info=info,
+                      true_tip_m=tip if visible else None,
                       index=index, meta=meta)
 
 

@@ -194,6 +194,10 @@ def record(profile: Profile, output: str | Path, *, force: bool = False, progres
                 recorder.write_point(TRUE_TIP_TOPIC, frame.stamp_s, frame.true_tip_m, frame.info.frame_id)
                 stamps.append(frame.stamp_s)
                 tips.append(np.asarray(frame.true_tip_m, dtype=np.float64))
+            elif cam.type == "synthetic":
+                # A synthetic frame without a tip has no hand in view: a NaN row in the reference.
+                stamps.append(frame.stamp_s)
+                tips.append(np.full(3, np.nan))
             if hook is not None:
                 hook.on_frame(recorder, frame)
             if first_stamp_s is None:
@@ -219,10 +223,34 @@ def record(profile: Profile, output: str | Path, *, force: bool = False, progres
         log.warning("%s: %d camera frames were dropped (recorded %d)", out, summary.dropped_frames, summary.frames)
     if summary.frames == 0:
         raise FollowError(f"the {cam.type} camera produced no frames", "check the camera (or the scenario duration)")
-    if tips:
+    seen = np.all(np.isfinite(np.array(tips)), axis=1) if tips else np.zeros(0, dtype=bool)
+    if tips and seen.all():
         model = model_by_name(profile.robot.model)
         tcp0 = model.fk(np.deg2rad(np.asarray(profile.robot.q_start_deg)))[:3, 3]
         ref = reference_positions(np.array(tips), profile.mapping, tcp0)
         write_csv(ref_path, Trajectory(np.array(stamps), ref))
         summary.reference = ref_path
+    elif tips:
+        model = model_by_name(profile.robot.model)
+        tcp0 = model.fk(np.deg2rad(np.asarray(profile.robot.q_start_deg)))[:3, 3]
+        ref = np.full((len(tips), 3), np.nan)
+        if seen.any():
+            # Relative mappings start from the first tip in view.
+            ref[seen] = reference_positions(np.array(tips)[seen], profile.mapping, tcp0)
+        write_reference_csv(ref_path, np.array(stamps), ref)
+        summary.reference = ref_path
     return summary
+
+
+def write_reference_csv(path: str | Path, t_s: np.ndarray, p_m: np.ndarray) -> None:
+    """Write the reference ``t,x,y,z`` (s, m) like :func:`write_csv`, keeping the rows whose position is NaN (no
+    hand in view: ``nan`` in x, y and z), which a :class:`Trajectory` would drop."""
+    import csv
+
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(out, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["t", "x", "y", "z"])
+        for t, (x, y, z) in zip(t_s, p_m, strict=True):
+            w.writerow([f"{t:.6f}", f"{x:.6f}", f"{y:.6f}", f"{z:.6f}"])

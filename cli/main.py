@@ -36,6 +36,7 @@ from cli.render import (
     console,
     err_console,
     evaluation_table,
+    person_comparison_table,
     person_table,
     print_json,
     progress_bar,
@@ -257,6 +258,7 @@ def demo_cmd(
         console.print(evaluation_table(ev, f"{scenario.value} replayed with {name}"))
     console.print(comparison_table(result.evaluations, result.peak_tcp_speed_m_s,
                                    {name: run.arm_delay_ms for name, run in result.runs.items()}))
+    console.print(person_comparison_table(result.evaluations))
     for name, path in result.plots.items():
         console.print(f"plot ({name}): {path}")
 

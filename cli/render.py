@@ -132,13 +132,24 @@ def person_table(ev: Evaluation, title: str = "What a person sees") -> Table:
     return table
 
 
+def person_comparison_table(rows: dict[str, Evaluation]) -> Table:
+    """What a person sees, one row per run (:func:`person_cells`): the arm at the reference's rest, the target's
+    jumps (count / judged triples), targets without a hand and coverage."""
+    table = Table(title="What a person sees: the arm at rest (largest axis), the target's jumps and frames without a hand")
+    for col in ("run", *PERSON_COLUMNS):
+        table.add_column(col, justify="right")
+    for name, ev in rows.items():
+        table.add_row(name, *person_cells(ev))
+    table.caption = "—: no rest window (reference < 1 mm/s for more than 0.5 s) or no /follow/target stream"
+    return table
+
+
 def comparison_table(rows: dict[str, Evaluation], peak_tcp_m_s: dict[str, float | None] | None = None,
                      arm_delay_ms: dict[str, float | None] | None = None) -> Table:
     """Accuracy per axis of several runs next to the thesis' numbers; with the arm's measured peak TCP speed (m/s)
-    and the command → motion delay it ran with (ms) when given, and what a person sees (:func:`person_cells`)."""
+    and the command → motion delay it ran with (ms) when given."""
     table = Table(title="Per-axis accuracy (100 − MAPE), %")
-    given = [c for c, values in (("arm's peak TCP m/s", peak_tcp_m_s), ("arm delay ms", arm_delay_ms)) if values]
-    extra = [*given, *PERSON_COLUMNS]
+    extra = [c for c, given in (("arm's peak TCP m/s", peak_tcp_m_s), ("arm delay ms", arm_delay_ms)) if given]
     for col in ("run", "X", "Y", "Z", "3-D RMSE mm", "lag ms", *extra):
         table.add_column(col, justify="right")
     for name, ev in rows.items():
@@ -148,7 +159,7 @@ def comparison_table(rows: dict[str, Evaluation], peak_tcp_m_s: dict[str, float 
             if values:
                 v = values.get(name)
                 cells.append("n/a" if v is None else f"{v:.3f}" if values is peak_tcp_m_s else f"{v:.1f}")
-        table.add_row(*cells, *person_cells(ev))
+        table.add_row(*cells)
     for name, (x, y, z) in THESIS_ACCURACY.items():
         table.add_row(f"[dim]{name}[/dim]", f"[dim]{x:.2f}[/dim]", f"[dim]{y:.2f}[/dim]", f"[dim]{z:.2f}[/dim]",
                       "", "[dim]140 (latency)[/dim]", *([""] * len(extra)))

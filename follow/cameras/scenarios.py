@@ -304,7 +304,8 @@ def _wave_envelope(t_s: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 
 def _open_hand_wave(t_s: FloatArray) -> PersonTrack:
-    body = _keys(t_s, [8.6, 9.9], [[0.10, 0.90], [-1.05, 0.70]])
+    # The person steps towards the camera and to the left, then walks out past it (the shoulder ≈ 0.6 m away).
+    body = _keys(t_s, [8.6, 9.2, 9.9], [[0.10, 0.90], [-0.15, 0.68], [-1.05, 0.64]])
     # The palm relative to the torso centre: raised in front of it, then dropped out of view to the left (8.0–8.6 s).
     rel = _keys(t_s, [8.0, 8.6], [[-0.16, -0.05, -0.30], [-0.66, 0.10, -0.25]])
     env, osc = _wave_envelope(t_s)

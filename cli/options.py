@@ -120,6 +120,11 @@ class Scenario(StrEnum):
     steps = "steps"
     still = "still"
     teleport = "teleport"
+    open_hand_wave = "open-hand-wave"
+    point_rotate = "point-rotate"
+    enter_leave = "enter-leave"
+    furniture = "furniture"
+    point_still = "point-still"
 
 
 class Objective(StrEnum):

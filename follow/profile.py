@@ -61,7 +61,8 @@ class CameraConfig:
     type: Literal["synthetic", "mcap", "bag", "kinect2", "realsense"] = _f(
         "synthetic", doc="the camera backend: a rendered scene, a recording (MCAP or ROS bag, `path`), or a live "
                          "Kinect v2 / RealSense")
-    scenario: Literal["thesis-xyz", "lissajous", "steps", "still", "teleport"] = _f(
+    scenario: Literal["thesis-xyz", "lissajous", "steps", "still", "teleport", "open-hand-wave", "point-rotate",
+                      "enter-leave", "furniture", "point-still"] = _f(
         "thesis-xyz", doc="synthetic: the scripted fingertip motion (follow/cameras/scenarios.py)")
     duration_s: float | None = _f(None, gt=0.0, hi=3600.0, unit="s",
                                   doc="stream length: synthetic, the frames stamped before it (null: the scenario's "
@@ -166,33 +167,56 @@ class NearestConfig:
 
 @dataclass(frozen=True)
 class TrackingConfig:
-    """Hysteresis between fingertips at nearly the same range.
+    """Follow one fingertip of a hand, or nothing.
 
-    Applies where the target is the fast backend's robust nearest point on the image (``backend: fast``,
-    ``nearest.method: robust``, no voxel/ror/sor stage); elsewhere (the exact chain, ``follow filter``) it is ignored.
+    Applies where the target is the fast backend's robust point on the image (``backend: fast``, ``nearest.method:
+    robust``, no voxel/ror/sor stage); elsewhere (the exact chain, ``follow filter``) it is ignored.
 
-    The candidates are the local nearest supported points of a frame: within ``window_m`` of the nearest one's range,
-    at least ``separation_m`` apart (3-D), at most ``max_candidates``. The tip being followed is kept (its match: the
-    nearest candidate within ``gate_radius_m`` of where it was) unless the nearest candidate is nearer to the camera by
-    more than ``switch_margin_m`` for ``switch_frames`` consecutive frames; a followed tip with no match within the
-    gate gives way to the nearest at once.
+    The candidates are the frame's fingertips (:mod:`follow.perception.fingertips`): ends of structures at most
+    ``finger_width_m`` wide that stay that narrow for ``finger_length_m`` behind their tip; heads, shoulders, palms,
+    furniture and walls are wider and are never candidates. At most ``max_candidates``, at least ``separation_m``
+    apart, within ``window_m`` of the nearest one's range.
+
+    A new tip (the nearest candidate) is taken only after it has been matched in every frame for ``acquire_s``. The
+    followed tip's match is the candidate nearest to where it is predicted (its last position plus its velocity),
+    within ``gate_radius_m``. It is kept unless another candidate is nearer to the camera by more than
+    ``switch_margin_m`` for ``switch_frames`` consecutive frames; a followed tip with no match is coasted (no target,
+    the arm holds) for ``lost_s``, then dropped.
     """
 
-    enabled: bool = _f(False, doc="keep following one fingertip among candidates at nearly the same range")
+    enabled: bool = _f(False, doc="follow one fingertip of a hand (or nothing) instead of the nearest supported point")
     switch_margin_m: float = _f(0.015, 0.0, 0.5, unit="m", doc="how much nearer another candidate must be to take "
                                                                "over (below window_m)")
     switch_frames: int = _f(3, 1, 1000, unit="frames", doc="consecutive frames it must stay that much nearer")
-    gate_radius_m: float = _f(0.04, gt=0.0, hi=1.0, unit="m", doc="the followed tip's match is the nearest candidate "
-                                                                  "within this distance of where it was")
+    gate_radius_m: float = _f(0.04, gt=0.0, hi=1.0, unit="m", doc="the followed tip's match is the candidate nearest "
+                                                                  "to its predicted position, within this distance "
+                                                                  "(≥ separation_m)")
     separation_m: float = _f(0.02, gt=0.0, hi=0.5, unit="m", doc="candidates are at least this far apart (3-D)")
     window_m: float = _f(0.05, gt=0.0, hi=1.0, unit="m", doc="candidates lie within this of the nearest one's range")
     max_candidates: int = _f(8, 1, 64, unit="candidates", doc="at most this many candidates a frame")
+    acquire_s: float = _f(0.0, 0.0, 10.0, unit="s", doc="a new fingertip is followed only after it has been matched "
+                                                        "in every frame for this long (0: at once; otherwise at "
+                                                        "least one frame period)")
+    lost_s: float = _f(0.0, 0.0, 10.0, unit="s", doc="a followed tip with no match is coasted (no target) this long "
+                                                     "before it is dropped (0: dropped at once)")
+    fingertips: bool = _f(False, doc="candidates are fingertips by their 3-D shape (false: the local nearest "
+                                     "supported points, any shape)")
+    finger_width_m: float = _f(0.035, 0.01, 0.1, unit="m", doc="fingertips: the widest a finger may be")
+    finger_length_m: float = _f(0.03, 0.015, 0.1, unit="m", doc="fingertips: how far behind its tip a finger must "
+                                                                "stay that narrow")
+    min_tip_fraction: float = _f(0.2, 0.0, 1.0, doc="fingertips: the least surface within 15 mm of a tip, as a "
+                                                    "fraction of a camera-facing disc (below: a stray pixel)")
 
     def __post_init__(self) -> None:
         if self.enabled and self.window_m <= self.switch_margin_m:
             raise ConfigError(f"perception.tracking.window_m ({self.window_m:g} m) must exceed "
                               f"perception.tracking.switch_margin_m ({self.switch_margin_m:g} m)",
                               "a followed tip farther than the window is no candidate: raise window_m")
+        if self.enabled and self.gate_radius_m < self.separation_m:
+            raise ConfigError(f"perception.tracking.gate_radius_m ({self.gate_radius_m:g} m) must be at least "
+                              f"perception.tracking.separation_m ({self.separation_m:g} m)",
+                              "one fingertip's candidate may lie anywhere within separation_m of it: raise "
+                              "gate_radius_m (range separation_m … 1 m)")
 
 
 @dataclass(frozen=True)
@@ -212,19 +236,40 @@ class PerceptionConfig:
 # ---------------------------------------------------------------- mapping
 @dataclass(frozen=True)
 class SmoothingConfig:
-    """Target smoothing before planning: none, One Euro (Casiez 2012) or a constant-velocity Kalman filter."""
+    """Target smoothing before planning: none, One Euro (Casiez 2012), a constant-velocity Kalman filter, or the
+    speed-adaptive predictor (``adaptive``: the One Euro low-pass whose prediction fades in with speed).
 
-    type: Literal["none", "one_euro", "kalman"] = _f("none", doc="the smoother applied to the mapped goal position")
-    min_cutoff_hz: float = _f(1.0, gt=0.0, hi=100.0, unit="Hz", doc="one_euro: cutoff at rest (lower: less jitter)")
-    beta: float = _f(0.0, 0.0, 1000.0, unit="Hz/(m/s)", doc="one_euro: cutoff rise with speed, f_c = min_cutoff_hz "
-                                                            "+ beta × speed (higher: less lag in motion)")
-    d_cutoff_hz: float = _f(1.0, gt=0.0, hi=100.0, unit="Hz", doc="one_euro: cutoff of the speed estimate")
+    Cutoffs stay at or below 60 Hz, the Nyquist frequency of the fastest camera rate a profile accepts
+    (``camera.fps_hz`` ≤ 120 Hz); ``predict_full_speed_m_s`` must not be below ``predict_min_speed_m_s``.
+    """
+
+    type: Literal["none", "one_euro", "kalman", "adaptive"] = _f(
+        "none", doc="the smoother applied to the mapped goal position")
+    min_cutoff_hz: float = _f(1.0, gt=0.0, hi=60.0, unit="Hz", doc="one_euro / adaptive: cutoff at rest (lower: "
+                                                                   "less jitter)")
+    beta: float = _f(0.0, 0.0, 1000.0, unit="Hz/(m/s)", doc="one_euro / adaptive: cutoff rise with speed, f_c = "
+                                                            "min_cutoff_hz + beta × speed (higher: less lag in "
+                                                            "motion)")
+    d_cutoff_hz: float = _f(1.0, gt=0.0, hi=60.0, unit="Hz", doc="one_euro / adaptive: cutoff of the speed "
+                                                                 "(adaptive: velocity) estimate at rest")
+    d_beta: float = _f(0.0, 0.0, 1000.0, unit="Hz/(m/s)", doc="adaptive: rise of the velocity estimate's cutoff "
+                                                              "with speed")
+    predict_min_speed_m_s: float = _f(0.03, 0.0, 10.0, unit="m/s", doc="adaptive: no prediction at or below this "
+                                                                       "speed (above the noise's own)")
+    predict_full_speed_m_s: float = _f(0.08, 0.0, 10.0, unit="m/s", doc="adaptive: the full prediction from this "
+                                                                        "speed on (smoothstep in between)")
     process_accel_m_s2: float = _f(2.0, gt=0.0, hi=1000.0, unit="m/s²", doc="kalman: standard deviation of the "
                                                                             "target's white acceleration")
     measurement_noise_m: float = _f(0.002, gt=0.0, hi=1.0, unit="m", doc="kalman: standard deviation of a measured "
                                                                          "position")
-    predict_s: float = _f(0.0, 0.0, 1.0, unit="s", doc="kalman: predict the output this much further ahead (on top "
-                                                       "of the arm's command → motion delay)")
+    predict_s: float = _f(0.0, 0.0, 1.0, unit="s", doc="kalman / adaptive: predict the output this much further "
+                                                       "ahead (on top of the arm's command → motion delay)")
+
+    def __post_init__(self) -> None:
+        if self.predict_full_speed_m_s < self.predict_min_speed_m_s:
+            raise ConfigError(f"mapping.smoothing.predict_full_speed_m_s ({self.predict_full_speed_m_s:g} m/s) must "
+                              f"be ≥ mapping.smoothing.predict_min_speed_m_s ({self.predict_min_speed_m_s:g} m/s)",
+                              "the prediction fades in between the two speeds: raise predict_full_speed_m_s")
 
 
 @dataclass(frozen=True)
@@ -545,6 +590,14 @@ def _cross_check(obj: Any, path: str) -> None:
                           f"({path}.servoj_lookahead_s {obj.servoj_lookahead_s:g} s)",
                           f"set {path}.sim_latency_s ≥ {obj.servoj_lookahead_s:g}, or {path}.sim_plant=ideal for an "
                           "arm that moves at once")
+    if isinstance(obj, Profile) and obj.perception.tracking.enabled:
+        frame_s = 1.0 / obj.camera.fps_hz
+        for key in ("acquire_s", "lost_s"):
+            value = getattr(obj.perception.tracking, key)
+            if 0.0 < value < frame_s - 1e-9:
+                raise ConfigError(f"perception.tracking.{key} ({value:g} s) is shorter than one camera frame "
+                                  f"({frame_s:.4g} s at camera.fps_hz {obj.camera.fps_hz:g})",
+                                  f"use 0 or a value from {frame_s:.4g} s to 10 s")
     if isinstance(obj, SafetyConfig):
         if obj.singularity_slow_from >= obj.singularity_halt_at:
             raise ConfigError(f"{path}.singularity_slow_from must be below {path}.singularity_halt_at",

@@ -169,16 +169,19 @@ class RunLog:
         self.recorder.write(CANDIDATES_TOPIC, POSE_ARRAY, t[POSE_ARRAY](header=header, poses=poses), stamp_s)
 
     def tracking(self, stamp_s: float, decision: TrackDecision) -> None:
-        """The fingertip tracker's decision as a DiagnosticStatus on ``/follow/tracking``: ``action`` (acquire, keep,
-        hold, switch, lost, none), ``chosen`` (index into ``/follow/candidates``), ``candidates``, ``lead_mm`` (how
-        much nearer the nearest candidate is, mm), ``challenger_frames``, ``match_mm`` (the followed tip's move since
-        the last frame, mm); level WARN on a switch or a loss."""
+        """The fingertip tracker's decision as a DiagnosticStatus on ``/follow/tracking``: message = ``action: reason`` (why
+        this frame has the target it has, or none); values ``action`` (none, acquiring, acquire, keep, hold, switch,
+        coast, lost), ``target`` (true / false), ``chosen`` (index into ``/follow/candidates``), ``candidates``,
+        ``lead_mm`` (how much nearer the nearest candidate is, mm), ``challenger_frames``, ``match_mm`` (the followed
+        tip's distance from its prediction, mm), ``held_s`` (how long it has been matched in every frame, s); level
+        WARN on a switch or a loss."""
         d = decision
-        values = {"action": d.action, "chosen": str(d.chosen), "candidates": str(d.candidates),
-                  "lead_mm": f"{d.lead_m * 1e3:.2f}", "challenger_frames": str(d.challenger_frames),
-                  "match_mm": f"{d.match_m * 1e3:.2f}"}
+        values = {"action": d.action, "target": str(d.has_target).lower(), "chosen": str(d.chosen),
+                  "candidates": str(d.candidates), "lead_mm": f"{d.lead_m * 1e3:.2f}",
+                  "challenger_frames": str(d.challenger_frames), "match_mm": f"{d.match_m * 1e3:.2f}",
+                  "held_s": f"{d.held_s:.3f}"}
         level = 1 if d.action in ("switch", "lost") else 0
-        self.recorder.write_diagnostic(TRACKING_TOPIC, stamp_s, "tracking", d.action, values, level)
+        self.recorder.write_diagnostic(TRACKING_TOPIC, stamp_s, "tracking", f"{d.action}: {d.reason}", values, level)
 
     def safety(self, stamp_s: float, kind: str, detail: str, level: int = 1) -> None:
         """A safety event: what the envelope clamped or refused."""

@@ -453,7 +453,8 @@ class SearchResult:
     fitted: bool
 
 
-def _raw_bounds(prep: Prepared, crop: bool) -> tuple[object, object]:
+def raw_bounds(prep: Prepared, crop: bool) -> tuple[object, object]:
+    """The crop limits (``crop``) or the valid range of the raw depth values, in the depth image's own type."""
     t = prep.depth.dtype.type
     if crop:
         return t(prep.lo_raw), t(prep.hi_raw)
@@ -464,7 +465,7 @@ def _raw_bounds(prep: Prepared, crop: bool) -> tuple[object, object]:
 
 def nearest_pixel(prep: Prepared, rays: Rays, *, crop: bool) -> tuple[int, int]:
     """The plain nearest valid pixel (Euclidean range), inside the crop or over the whole frame; (−1, −1) if none."""
-    lo, hi = _raw_bounds(prep, crop)
+    lo, hi = raw_bounds(prep, crop)
     v, u, *_ = _best_first(prep.tile_lb_crop if crop else prep.tile_lb_all, prep.tile_lb_crop if crop else
                            prep.tile_lb_all, prep.depth, prep.unit, lo, hi, rays.rx, rays.ry, BLOCK_PX, False, 0.0,
                            rays.fx, rays.fy, 0, 0.0, 0)
@@ -480,7 +481,7 @@ def pixel_point(prep: Prepared, rays: Rays, v: int, u: int) -> FloatArray:
 def robust_search(prep: Prepared, rays: Rays, support_radius_m: float, min_support: int, min_support_fraction: float,
                   border_margin_px: int, refine_radius_m: float) -> SearchResult:
     """Nearest pixel inside the crop with enough 3-D support, refined by a local apex fit (see :func:`_fit_apex`)."""
-    lo, hi = _raw_bounds(prep, True)
+    lo, hi = raw_bounds(prep, True)
     v, u, s, need, worst, tested = _best_first(
         prep.tile_lb_crop, prep.tile_lb_crop, prep.depth, prep.unit, lo, hi, rays.rx, rays.ry, BLOCK_PX, True,
         support_radius_m, rays.fx, rays.fy, min_support, min_support_fraction, border_margin_px)
@@ -517,7 +518,7 @@ def candidates(prep: Prepared, rays: Rays, support_radius_m: float, min_support:
                border_margin_px: int, window_m: float, separation_m: float, max_candidates: int) -> Candidates:
     """Up to ``max_candidates`` local nearest supported pixels within ``window_m`` (m) of the nearest one's range,
     at least ``separation_m`` (m, 3-D) apart, nearest first; the first is :func:`robust_search`'s seed."""
-    lo, hi = _raw_bounds(prep, True)
+    lo, hi = raw_bounds(prep, True)
     out = np.zeros((max(1, max_candidates), 5), np.float64)
     n, worst, tested = _candidates(
         prep.tile_lb_crop, prep.depth, prep.unit, lo, hi, rays.rx, rays.ry, BLOCK_PX, support_radius_m, rays.fx,
@@ -535,7 +536,7 @@ def candidates(prep: Prepared, rays: Rays, support_radius_m: float, min_support:
 def refine_pixel(prep: Prepared, rays: Rays, v: int, u: int, refine_radius_m: float) -> tuple[FloatArray, int, bool]:
     """The target refined from seed pixel (v, u) by the local apex fit (see :func:`_fit_apex`): point (m), points
     fitted, whether the fit held; the pixel's own point when ``refine_radius_m`` is 0."""
-    lo, hi = _raw_bounds(prep, True)
+    lo, hi = raw_bounds(prep, True)
     if refine_radius_m > 0:
         # curvature 1/(2R) for radii between 4 mm (a fingertip) and 0.5 m (nearly flat); fit around the seed, then
         # once more around the first apex so that the patch is centred on it
@@ -557,7 +558,7 @@ def refine_pixel(prep: Prepared, rays: Rays, v: int, u: int, refine_radius_m: fl
 
 def ball_count(prep: Prepared, rays: Rays, v: int, u: int, radius_m: float) -> int:
     """Valid pixels in the crop, other than (v, u), whose points lie within ``radius_m`` of pixel (v, u)'s point."""
-    lo, hi = _raw_bounds(prep, True)
+    lo, hi = raw_bounds(prep, True)
     return int(_ball_count(prep.depth, prep.unit, lo, hi, rays.rx, rays.ry, v, u, radius_m, rays.fx, rays.fy))
 
 

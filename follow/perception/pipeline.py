@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from follow.frames import CameraInfo, DepthFrame, Float32Array, FloatArray
-from follow.perception import organized, outliers
+from follow.perception import fingertips, organized, outliers
 from follow.perception.cloud import crop_depth, depth_points, finite_mask, raw_nearest, take_rows
 from follow.perception.cloud import warm_up as warm_up_depth_points
 from follow.perception.knn import Parallel
@@ -96,6 +96,8 @@ class Pipeline:
         self.tracker = TipTracker(config.tracking) if config.tracking.enabled and tracked else None
         if config.backend == "fast":
             organized.warm_up()
+            if self.tracker is not None and config.tracking.fingertips:
+                fingertips.warm_up()
         if config.sor.enabled or config.ror.enabled:
             outliers.warm_up()
         if config.backend == "exact" or self._needs_cloud():
@@ -149,7 +151,7 @@ class Pipeline:
             res = (NearestResult(organized.pixel_point(prep, self._rays, v, u), 1.0, 0) if v >= 0
                    else NearestResult(None, 0.0, 0, "no valid points"))
         elif self.tracker is not None:
-            return self._track(prep, raw, points, ms, clock)
+            return self._track(prep, raw, points, ms, clock, frame.stamp_s)
         else:
             n = c.nearest
             sr = organized.robust_search(prep, self._rays, n.support_radius_m, n.min_support, n.min_support_fraction,
@@ -165,26 +167,43 @@ class Pipeline:
         return Detection(res.point_m, res.confidence if res.point_m is not None else 0.0, raw, points, ms, res.reason)
 
     def _track(self, prep: organized.Prepared, raw: FloatArray | None, points: dict[str, int],
-               ms: dict[str, float], clock: _Clock) -> Detection:
-        """The robust nearest point with hysteresis: candidates → tracker → refine the chosen one."""
+               ms: dict[str, float], clock: _Clock, t_s: float) -> Detection:
+        """One followed candidate: candidates → tracker → (local nearest candidates) refine the chosen one."""
         assert self.tracker is not None
         n, t = self.config.nearest, self.config.tracking
-        cands = organized.candidates(prep, self._rays, n.support_radius_m, n.min_support, n.min_support_fraction,
-                                     n.border_margin_px, t.window_m, t.separation_m, t.max_candidates)
-        points["candidates"] = len(cands.range_m)
-        decision = self.tracker.update(cands.points_m, cands.range_m)
+        why_none = ""
+        seeds: tuple[np.ndarray, np.ndarray] | None = None
+        if t.fingertips:
+            tips = fingertips.find_fingertips(prep, self._rays, finger_width_m=t.finger_width_m,
+                                              finger_length_m=t.finger_length_m,
+                                              min_tip_fraction=t.min_tip_fraction, separation_m=t.separation_m,
+                                              max_candidates=t.max_candidates)
+            keep = tips.range_m <= (tips.range_m[0] + t.window_m if len(tips.range_m) else 0.0)
+            pts, rng, conf = tips.points_m[keep], tips.range_m[keep], np.ones(int(np.count_nonzero(keep)))
+            why_none = "no valid points" if prep.n_crop == 0 else tips.why_none()
+        else:
+            cands = organized.candidates(prep, self._rays, n.support_radius_m, n.min_support, n.min_support_fraction,
+                                         n.border_margin_px, t.window_m, t.separation_m, t.max_candidates)
+            pts, rng, seeds = cands.points_m, cands.range_m, (cands.v, cands.u)
+            conf = np.array([confidence_of(int(s), float(r)) for s, r in zip(cands.support, cands.required,
+                                                                               strict=True)])
+            if not len(rng):
+                why_none = "no valid points" if prep.n_crop == 0 else "no point has enough support"
+        points["candidates"] = len(rng)
+        decision = self.tracker.update(pts, rng, t_s, why_none)
         clock.lap("candidates")
         if decision.chosen < 0:
-            reason = "no valid points" if prep.n_crop == 0 else "no point has enough support"
-            return Detection(None, 0.0, raw, points, ms, reason, None, cands.points_m, decision)
+            return Detection(None, 0.0, raw, points, ms, decision.reason or why_none, None, pts, decision)
         i = decision.chosen
-        point, _, _ = organized.refine_pixel(prep, self._rays, int(cands.v[i]), int(cands.u[i]), n.refine_radius_m)
-        conf = confidence_of(int(cands.support[i]), float(cands.required[i]))
+        if seeds is not None:
+            point, _, _ = organized.refine_pixel(prep, self._rays, int(seeds[0][i]), int(seeds[1][i]),
+                                                 n.refine_radius_m)
+        else:
+            point = pts[i].copy()
         clock.lap("nearest")
-        if conf < n.min_confidence:
-            return Detection(None, 0.0, raw, points, ms, "confidence below min_confidence", None, cands.points_m,
-                             decision)
-        return Detection(point, conf, raw, points, ms, "", None, cands.points_m, decision)
+        if conf[i] < n.min_confidence:
+            return Detection(None, 0.0, raw, points, ms, "confidence below min_confidence", None, pts, decision)
+        return Detection(point, float(conf[i]), raw, points, ms, "", None, pts, decision)
 
     def _process_cloud(self, frame: DepthFrame) -> Detection:
         c = self.config

@@ -65,12 +65,63 @@ def test_the_challenger_count_restarts_when_it_drops_back_or_changes() -> None:
     assert step(tr, [A, B * [-1, 1, 1] - np.array([0, 0, 0.03])]) == (0, "hold")
 
 
-def test_a_lost_tip_gives_way_at_once_and_an_empty_frame_keeps_the_choice() -> None:
+def test_a_lost_tip_gives_way_at_once_without_lost_s() -> None:
     tr = TipTracker(CFG)
     step(tr, [A])
-    assert step(tr, []) == (-1, "none")
-    assert step(tr, [A + np.array([0.01, 0, 0]), B])[1] == "keep"  # still following A after the empty frame
-    assert step(tr, [B, A + np.array([0.2, 0, 0.01])]) == (0, "lost")  # A moved 19 cm: beyond the gate
+    assert step(tr, []) == (-1, "lost")  # lost_s 0: dropped at once, no target this frame
+    assert step(tr, [A + np.array([0.01, 0, 0]), B]) == (0, "acquire")  # the nearest, at once (acquire_s 0)
+    assert step(tr, [B, A + np.array([0.2, 0, 0.01])]) == (0, "acquire")  # A moved 19 cm: beyond the gate
+
+
+def timed(tr: TipTracker, pts: list[np.ndarray], t_s: float) -> tuple[int, str]:
+    """As :func:`step`, at time ``t_s`` (s)."""
+    rng = np.array([np.linalg.norm(p) for p in pts])
+    order = np.argsort(rng, kind="stable")
+    d = tr.update(np.array(pts).reshape(-1, 3)[order], rng[order], t_s)
+    assert d.has_target == (d.chosen >= 0)
+    return (int(order[d.chosen]) if d.chosen >= 0 else -1), d.action
+
+
+def test_a_new_tip_is_followed_only_after_acquire_s_and_a_break_restarts_it() -> None:
+    tr = TipTracker(TrackingConfig(enabled=True, acquire_s=0.1))
+    dt = 1 / 30
+    got = [timed(tr, [A], k * dt)[1] for k in range(5)]
+    assert got == ["acquiring", "acquiring", "acquiring", "acquire", "keep"]  # seen 0.1 s at the 4th frame
+    tr.reset()
+    assert [timed(tr, [A], k * dt)[1] for k in range(2)] == ["acquiring", "acquiring"]
+    assert timed(tr, [], 2 * dt) == (-1, "none")  # the tentative tip breaks off: forgotten
+    assert timed(tr, [A], 3 * dt) == (-1, "acquiring")  # and starts again from nothing
+
+
+def test_a_followed_tip_coasts_for_lost_s_then_is_dropped() -> None:
+    tr = TipTracker(TrackingConfig(enabled=True, lost_s=0.12))
+    dt = 1 / 30
+    assert timed(tr, [A], 0.0) == (0, "acquire")
+    assert [timed(tr, [B], k * dt)[1] for k in (1, 2, 3)] == ["coast", "coast", "coast"]  # B is 6 cm away: no match
+    assert timed(tr, [A + np.array([0.002, 0, 0]), B], 4 * dt) == (0, "keep")  # A back within the gate: kept, no switch
+    assert [timed(tr, [], k * dt)[1] for k in (5, 6, 7, 8)] == ["coast", "coast", "coast", "lost"]  # 0.13 s
+
+
+def test_the_gate_follows_the_prediction_through_a_fast_wave() -> None:
+    # two tips 35 mm apart (across the wave) wave 0.3 m at 1.3 Hz (up to 2.45 m/s: 82 mm a frame at 30 Hz,
+    # 20 m/s²), with 1 mm of noise: a gate around the last position loses the tip; around the prediction it keeps it
+    dt = 1 / 30
+    tr = TipTracker(TrackingConfig(enabled=True, gate_radius_m=0.04))
+    other = np.array([0.0, 0.035, 0.0])
+    noise = np.random.default_rng(3)
+    still = TipTracker(TrackingConfig(enabled=True, gate_radius_m=0.04))  # no time stamps: no prediction
+    lost = 0
+    actions = []
+    for k in range(90):
+        t = k * dt
+        x = 0.3 * (1.0 - np.cos(2 * np.pi * 1.3 * t))  # from rest
+        tip = A + np.array([x, 0.0, 0.0]) + noise.normal(0.0, 0.001, 3)
+        chosen, action = timed(tr, [tip, tip + other + [0, 0, 0.001]], t)
+        actions.append(action)
+        assert chosen == 0
+        lost += step(still, [tip, tip + other + [0, 0, 0.001]])[1] == "acquire"
+    assert set(actions[1:]) == {"keep"}
+    assert lost > 40  # the fixed gate drops the tip in most frames of the wave
 
 
 def test_the_tracked_tip_follows_its_own_motion() -> None:
@@ -97,6 +148,13 @@ def test_tracking_is_validated() -> None:
         load_profile("robust", ["perception.tracking.switch_margin=0.01"])
     t = load_profile("robust").perception.tracking
     assert t.enabled and t.switch_frames == 3 and t.switch_margin_m == 0.015
+    with pytest.raises(ConfigError, match=r"gate_radius_m \(0\.01 m\) must be at least .*separation_m"):
+        load_profile("robust", ["perception.tracking.gate_radius_m=0.01"])
+    with pytest.raises(ConfigError, match=r"acquire_s \(0\.01 s\) is shorter than one camera frame"):
+        load_profile("robust", ["perception.tracking.acquire_s=0.01"])
+    with pytest.raises(ConfigError, match=r"lost_s \(0\.02 s\) is shorter than one camera frame .*0\.0333"):
+        load_profile("robust", ["perception.tracking.lost_s=0.02"])
+    assert load_profile("robust", ["perception.tracking.acquire_s=0.01", "camera.fps_hz=120"])
 
 
 # ---------------------------------------------------------------- candidates and the pipeline

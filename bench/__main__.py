@@ -5,7 +5,8 @@ from __future__ import annotations
 import importlib
 import sys
 
-MODULES = ("synthetic", "perception", "planning", "engine", "thesis", "recording", "control_loop", "soak", "live", "sweep")
+MODULES = ("synthetic", "perception", "planning", "engine", "thesis", "recording", "control_loop", "soak", "live", "sweep",
+           "smoothing")
 
 
 def main(argv: list[str]) -> int:

@@ -88,7 +88,8 @@ class TargetMapper:
 
     def set_arm_delay_s(self, delay_s: float) -> None:
         """Predict the target a further ``delay_s`` s ahead (the arm's command → motion delay), on top of the
-        profile's ``mapping.smoothing.predict_s``; only the Kalman smoother predicts (the others cannot)."""
+        profile's ``mapping.smoothing.predict_s``; only the smoothers with a ``horizon_s`` predict (``kalman`` and
+        ``adaptive``; the others cannot)."""
         horizon = getattr(self._smoother, "horizon_s", None)
         if horizon is not None:
             if self._base_horizon_s is None:

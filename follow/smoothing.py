@@ -1,4 +1,5 @@
-"""Target smoothing before planning: none, the thesis' deadband, a One Euro filter, a constant-velocity Kalman filter.
+"""Target smoothing before planning: none, the thesis' deadband, a One Euro filter, a constant-velocity Kalman filter,
+and the speed-adaptive predictor (a One Euro low-pass whose prediction fades in with speed: ``robust``'s).
 
 Every smoother takes target positions (3,) in metres stamped in seconds and returns the smoothed position (3,).
 A non-finite input is ignored (the last estimate is returned; before any, the input itself). Pure: numpy only.
@@ -165,7 +166,90 @@ class ConstantVelocityKalman:
         self._x = self._x + K[0] * innovation
         self._v = self._v + K[1] * innovation
         self._P = self._P - np.outer(K, self._P[0, :])
-        return self._x + self._v * self.horizon_s
+        predicted: FloatArray = self._x + self._v * self.horizon_s
+        return predicted
+
+
+def _fade(x: float) -> float:
+    """Smoothstep: 0 for ``x`` ≤ 0, 1 for ``x`` ≥ 1, C¹ in between."""
+    x = min(max(x, 0.0), 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+class AdaptivePredictor:
+    """A speed-adaptive low-pass with a speed-gated prediction: the One Euro idea applied to the prediction too.
+
+    Per frame, with ``s`` the target's estimated 3-D speed (m/s):
+
+    - velocity ``v̂`` (3,): the frame-to-frame velocity of the input, low-passed at ``d_cutoff_hz + d_beta · s``
+      (slow, hence quiet, at rest; fast enough in motion to follow the hand's accelerations);
+    - position ``x̂`` (3,): the input low-passed at ``f_c = min_cutoff_hz + beta · s`` (the 1€ position filter, on
+      the 3-D speed instead of each axis' own, so every axis opens at once);
+    - output ``x̂ + g(s) · v̂ · (τ_c + horizon_s)``: the filter's own ramp lag ``τ_c = 1 / (2π f_c)`` and the
+      pipeline's latency ``horizon_s`` predicted away, with a gain ``g`` that fades in (smoothstep) from 0 at
+      ``predict_min_speed_m_s`` to 1 at ``predict_full_speed_m_s`` — above the speed the noise alone shows, so a
+      still target's noise is filtered, never extrapolated.
+
+    ``s`` is ``|v̂|`` of the previous frame. A first-order low-pass with cutoff ``f`` at frame interval ``Δt`` has the
+    gain ``α = 1 / (1 + 1 / (2π f Δt))``.
+    """
+
+    def __init__(self, min_cutoff_hz: float, beta: float, d_cutoff_hz: float, d_beta: float,
+                 predict_min_speed_m_s: float, predict_full_speed_m_s: float, horizon_s: float = 0.0) -> None:
+        self.min_cutoff_hz = min_cutoff_hz
+        self.beta = beta
+        self.d_cutoff_hz = d_cutoff_hz
+        self.d_beta = d_beta
+        self.predict_min_speed_m_s = predict_min_speed_m_s
+        self.predict_full_speed_m_s = predict_full_speed_m_s
+        self.horizon_s = horizon_s
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the state."""
+        self._x: FloatArray | None = None
+        self._last = np.zeros(3)
+        self._v = np.zeros(3)
+        self._t_s = 0.0
+        self._out = np.zeros(3)
+
+    @property
+    def velocity_m_s(self) -> FloatArray:
+        """The estimated target velocity (3,), m/s."""
+        return self._v.copy()
+
+    @staticmethod
+    def _alpha(cutoff_hz: float, dt_s: float) -> float:
+        return 1.0 / (1.0 + 1.0 / (2.0 * math.pi * cutoff_hz * dt_s))
+
+    def prediction_gain(self, speed_m_s: float) -> float:
+        """The prediction's gain ``g`` (0..1) at ``speed_m_s``."""
+        span = self.predict_full_speed_m_s - self.predict_min_speed_m_s
+        if span <= 0.0:
+            return 1.0 if speed_m_s >= self.predict_full_speed_m_s else 0.0
+        return _fade((speed_m_s - self.predict_min_speed_m_s) / span)
+
+    def update(self, p_m: FloatArray, t_s: float) -> FloatArray:
+        """The filtered position, predicted ``horizon_s`` ahead once the target moves, m."""
+        p = _vec(p_m)
+        if not np.all(np.isfinite(p)):
+            return p.copy() if self._x is None else self._out.copy()
+        if self._x is None:
+            self._x, self._last, self._t_s, self._out = p.copy(), p.copy(), t_s, p.copy()
+            return p.copy()
+        dt = t_s - self._t_s
+        if not dt > 0.0:
+            return self._out.copy()
+        speed = float(np.linalg.norm(self._v))
+        a_v = self._alpha(self.d_cutoff_hz + self.d_beta * speed, dt)
+        self._v = self._v + a_v * ((p - self._last) / dt - self._v)
+        speed = float(np.linalg.norm(self._v))
+        cutoff_hz = self.min_cutoff_hz + self.beta * speed
+        self._x = self._x + self._alpha(cutoff_hz, dt) * (p - self._x)
+        lead_s = 1.0 / (2.0 * math.pi * cutoff_hz) + self.horizon_s
+        self._out = self._x + self.prediction_gain(speed) * lead_s * self._v
+        self._last, self._t_s = p.copy(), t_s
+        return self._out.copy()
 
 
 def make_smoother(config: SmoothingConfig, latency_s: float = 0.0) -> Smoother:
@@ -183,4 +267,9 @@ def make_smoother(config: SmoothingConfig, latency_s: float = 0.0) -> Smoother:
     if config.type == "kalman":
         return ConstantVelocityKalman(config.process_accel_m_s2, config.measurement_noise_m,
                                       max(0.0, latency_s) + config.predict_s)
-    raise ConfigError(f"mapping.smoothing.type: unknown smoother {config.type!r}", "use none, one_euro or kalman")
+    if config.type == "adaptive":
+        return AdaptivePredictor(config.min_cutoff_hz, config.beta, config.d_cutoff_hz, config.d_beta,
+                                 config.predict_min_speed_m_s, config.predict_full_speed_m_s,
+                                 max(0.0, latency_s) + config.predict_s)
+    raise ConfigError(f"mapping.smoothing.type: unknown smoother {config.type!r}",
+                      "use none, one_euro, kalman or adaptive")

@@ -1,4 +1,4 @@
-"""Mapping: the thesis' axis map on relative motion, deadband, extrinsic, workspace clamp."""
+"""Mapping: the thesis' axis map on relative motion, deadband, extrinsic, workspace clamp, the smoother's horizon."""
 
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from follow.mapping import TargetMapper, reference_positions
-from follow.profile import MappingConfig, SafetyConfig
+from follow.profile import MappingConfig, SafetyConfig, SmoothingConfig, load_profile
+from follow.smoothing import AdaptivePredictor, make_smoother
 
 T0 = np.eye(4)
 T0[:3, 3] = [-0.367, -0.338, 0.432]
@@ -70,3 +71,33 @@ def test_reference_positions_match_the_mapper() -> None:
     m = TargetMapper(MappingConfig(deadband_m=0.0), SafetyConfig(), T0)
     goals = [m.update(p, float(i)).T_base_goal[:3, 3] for i, p in enumerate(tips)]  # type: ignore[index]
     assert np.allclose(ref, np.array(goals))
+
+
+def test_arm_delay_is_added_to_the_adaptive_horizon_once() -> None:
+    """The engine passes the identified arm delay every frame: the horizon is predict_s + the latest delay (s),
+    never a running sum."""
+    smoother = make_smoother(SmoothingConfig(type="adaptive", predict_s=0.045))
+    assert isinstance(smoother, AdaptivePredictor)
+    m = TargetMapper(MappingConfig(deadband_m=0.0), SafetyConfig(), T0, smoother)
+    m.set_arm_delay_s(0.037)
+    m.set_arm_delay_s(0.037)
+    assert smoother.horizon_s == pytest.approx(0.082)
+    m.set_arm_delay_s(-1.0)  # not identified yet / nonsense: no negative prediction
+    assert smoother.horizon_s == pytest.approx(0.045)
+
+
+def test_adaptive_goal_at_rest_stays_within_a_millimetre() -> None:
+    """A still, noisy fingertip (0.5 mm per axis at 30 Hz) mapped through the robust smoother with a 37 ms arm:
+    after the first second the goal's peak-to-peak stays under 1.5 mm per axis (the input's: ≈ 3 mm)."""
+    rng = np.random.default_rng(3)
+    smoother = make_smoother(load_profile("robust").mapping.smoothing)
+    m = TargetMapper(MappingConfig(deadband_m=0.0), SafetyConfig(), T0, smoother)
+    m.set_arm_delay_s(0.037)
+    goals = []
+    for k in range(300):
+        g = m.update(np.array([0.02, 0.03, 1.05]) + rng.normal(0.0, 0.0005, 3), k / 30.0)
+        assert g.T_base_goal is not None
+        goals.append(g.T_base_goal[:3, 3])
+    p2p_mm = np.ptp(np.array(goals[30:]), axis=0) * 1e3
+    assert np.all(p2p_mm <= 1.5)
+

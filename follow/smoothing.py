@@ -190,8 +190,9 @@ class AdaptivePredictor:
       ``predict_min_speed_m_s`` to 1 at ``predict_full_speed_m_s`` — above the speed the noise alone shows, so a
       still target's noise is filtered, never extrapolated.
 
-    ``s`` is ``|v̂|`` of the previous frame. A first-order low-pass with cutoff ``f`` at frame interval ``Δt`` has the
-    gain ``α = 1 / (1 + 1 / (2π f Δt))``.
+    ``s = |v̂|``: the previous frame's for the velocity's own cutoff, this frame's for the position's cutoff and the
+    gain. A first-order low-pass with cutoff ``f`` (Hz) at frame interval ``Δt`` (s) has the gain
+    ``α = 1 / (1 + 1 / (2π f Δt))``; on a ramp it lags ``1 / (2π f)`` s, which the prediction adds back.
     """
 
     def __init__(self, min_cutoff_hz: float, beta: float, d_cutoff_hz: float, d_beta: float,

@@ -76,8 +76,8 @@ def profiles(draw: st.DrawFn, perception: bool = True) -> Profile:
         "stale_target_s": draw(st.floats(0.005, 0.3)),
         "workspace_margin_m": draw(st.floats(0.0, 0.05)),
     }
-    smoothing: dict[str, Any] = {"type": draw(st.sampled_from(["none", "one_euro", "kalman"])),
-                                 "min_cutoff_hz": draw(st.floats(0.1, 100.0)), "beta": draw(st.floats(0.0, 100.0)),
+    smoothing: dict[str, Any] = {"type": draw(st.sampled_from(["none", "one_euro", "kalman", "adaptive"])),
+                                 "min_cutoff_hz": draw(st.floats(0.1, 60.0)), "beta": draw(st.floats(0.0, 100.0)),
                                  "process_accel_m_s2": draw(st.floats(0.01, 1000.0)),
                                  "measurement_noise_m": draw(st.floats(1e-4, 1.0)),
                                  "predict_s": draw(st.floats(0.0, 1.0))}

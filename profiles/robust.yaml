@@ -15,7 +15,7 @@ perception:
     border_margin_px: 0
   # hysteresis between fingertips at nearly the same range: keep the followed tip unless another is nearer by
   # 15 mm for 3 frames in a row (100 ms at 30 Hz)
-  tracking: {enabled: true, switch_margin_m: 0.015, switch_frames: 3, gate_radius_m: 0.04, separation_m: 0.02,
+  tracking: {enabled: true, switch_margin_m: 0.015, switch_frames: 3, gate_radius_m: 0.04, separation_m: 0.02, lost_s: 0.1,
              window_m: 0.05, max_candidates: 8}
 mapping:
   deadband_m: 0.0

@@ -239,13 +239,13 @@ def _fmt(values: list[float] | None) -> str:
 
 # ---------------------------------------------------------------- fingertip hops (perception.tracking)
 # Two sequences through the robust profile, tracking off and on:
-# - SR305 hands (../shared/data/sr305_hands, 19 real frames of an open hand 0.47-0.61 m away, 20 camera frames
+# - SR305 hands (tests/data/sr305_hands, 19 real frames of an open hand 0.47-0.61 m away, 20 camera frames
 #   apart): each real frame played HOP_REPEATS times with fresh sensor noise (independent depth noise 1 mm at 0.5 m
 #   growing with z^2, 2 % dropout), a still hand over one second; jumps counted within each real frame's replays.
 # - a synthetic open hand: the scene's person with the index finger and three more extended fingers 35-68 mm
 #   beside it, tips within 1 mm of its range, Kinect v2 noise, the hand 0.55-0.65 m away moving slowly.
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "sr305_hands"
+DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "sr305_hands"
 SR305 = CameraInfo(640, 480, 476.007, 476.007, 313.683, 242.755, frame_id="sr305_depth_optical")
 SR305_UNIT_M = 0.000125
 SR305_CROP = ["perception.crop.min_depth_m=0.2", "perception.crop.max_depth_m=1.5"]
@@ -256,7 +256,7 @@ EXTRA_FINGERS = ((0.035, 0.0005), (0.068, 0.001), (-0.05, 0.0))
 
 
 def sr305_frames() -> list[Path]:
-    """The SR305 frames, in sequence order (empty when ../shared/data is absent)."""
+    """The SR305 frames, in sequence order (vendored in tests/data; empty when absent)."""
     if not DATA.is_dir():
         return []
     return sorted(DATA.glob("*/*.png"), key=lambda p: (p.parent.name, int(p.stem)))

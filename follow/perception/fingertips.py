@@ -7,17 +7,22 @@ surrounds it in 3-D, at any range and orientation:
 
 1. **Seeds.** The depth image is sampled on a grid of ``stride`` pixels. A cell on a depth edge (a neighbour cell is
    empty, outside the crop, or more than ``EDGE_JUMP_M`` farther or nearer) is scored by the area of surface within
-   ``SEED_RADIUS_M`` of it, as a fraction of what a camera-facing disc of that radius would give at its depth: ≈ 0.2
-   at the end of a finger, ≈ 0.45 along its side, ≥ 0.5 on the edge of anything wide (a head, a chair, a palm),
-   below ``SEED_MIN_FRACTION`` for speckle and the flying pixels along depth edges. The lowest-scoring cell of each
-   end (cells at least ``separation_m`` apart) is a seed; the nearest seeds to the camera are tested.
-2. **Shape test** (full resolution, around each seed). The surface within a shell ``[0.55, 1] × finger_length_m``
-   of the seed is split into angular sectors around it (image plane): a fingertip's own finger crosses the shell as
-   one arc at most ``finger_width_m`` wide, and nothing crosses it on the tip's far side. It is rejected when an arc
-   is wider (an edge or a corner of something wide: its crossing grows with the radius, a finger's does not), when the
-   shell's surface lies around it rather than behind it (the middle of a strip), when its core (``CORE_RADIUS_M``)
-   holds less surface than a fingertip seen end-on (a stray pixel or speckle), or when its shell leaves the image (at
-   the border nothing can be told). An empty shell around a well-supported core is a finger pointing at the camera.
+   ``SEED_RADIUS_M`` of it, as a fraction of what a camera-facing disc of that radius would give at its depth: ≈ 0.1
+   for a finger pointing at the camera, ≈ 0.2 at the end of a finger seen from the side, ≈ 0.45 along its side,
+   ≥ 0.5 on the edge of anything wide (a head, a chair, a palm). Cells below ``SEED_MIN_FRACTION`` or with fewer
+   than two other cells within ``SEED_CLOSE_M`` (speckle, the flying pixels between two surfaces) are no seeds. The
+   lowest-scoring cell of each end (cells at least ``separation_m`` apart) is a seed; the nearest seeds are tested.
+2. **Shape test** (full resolution, around each seed). The surface in two shells around the seed, ``[SHELL_INNER,
+   1] × finger_length_m`` and ``[1, SHELL_OUTER] × finger_length_m``, is split into angular sectors (image plane).
+   A fingertip's own finger crosses the inner shell as one arc at most ``finger_width_m`` wide (the outer one may
+   also hold a neighbouring finger: twice that), and nothing crosses them on the tip's far side. A seed is rejected
+   when its core (``CORE_RADIUS_M``) holds less surface than a fingertip seen end-on (a stray pixel or speckle);
+   when an arc is wider (an edge or a corner of something wide); when what crosses the shells lies around it, not
+   behind it (the side of a strip); when something nearer than it by ``EDGE_JUMP_M`` lies beside it (a sliver of
+   the body seen past the hand); when its shells leave the image (at the border nothing can be told); or when the
+   surface runs on past the depth crop's limits (the crop cuts a floor, a wall or a chair into slivers). Nothing in
+   the shells around a well-supported core is a finger pointing at the camera. Two seeds whose tips (below) lie
+   within ``separation_m`` give one tip.
 3. **The tip point** is the centroid of the core's last ``TIP_SLICE_M`` along the finger's axis (from the shell's
    centroid through the seed; the viewing ray for a finger pointing at the camera): the end of the finger, stable
    under the sensor's noise.
@@ -41,18 +46,23 @@ EDGE_JUMP_M = 0.03
 #: Radius of the seed score's ball (m).
 SEED_RADIUS_M = 0.025
 #: Seed cells scoring outside these fractions of a camera-facing disc are not considered (below: speckle).
-SEED_MIN_FRACTION = 0.14
+SEED_MIN_FRACTION = 0.08
 SEED_MAX_FRACTION = 0.42
+#: A seed cell has at least two other cells within this (m): a flying pixel between two surfaces has none.
+SEED_CLOSE_M = 0.012
 #: Radius of the core whose surface must be a fingertip's (m).
 CORE_RADIUS_M = 0.015
 #: The tip point averages the last this-much of the core along the finger (m).
 TIP_SLICE_M = 0.004
-#: Angular sectors of the shell test.
+#: Angular sectors of the shell test: at most SECTORS, fewer where a sector of the inner shell would hold fewer than
+#: SECTOR_PIXELS pixels of a camera-facing surface, at least MIN_SECTORS.
 SECTORS = 48
+SECTOR_PIXELS = 6.0
+MIN_SECTORS = 12
 #: A sector is crossed when it holds this fraction of what a camera-facing surface would put in it.
 SECTOR_MIN_FRACTION = 0.2
 #: The inner radius of the shell, as a fraction of ``finger_length_m``.
-SHELL_INNER = 0.5
+SHELL_INNER = 0.75
 #: A finger crosses the inner shell at least this wide (m) unless its core is a fingertip seen end-on (at least
 #: this fraction of a camera-facing disc): a narrower crossing around a thinner core is a fragment.
 MIN_FINGER_WIDTH_M = 0.008
@@ -65,7 +75,8 @@ MIN_END_GAP_RAD = math.radians(160.0)
 #: Why a seed is not a fingertip (index = the code the kernels return).
 REJECTIONS = ("", "too little surface (a stray pixel or speckle)", "too wide (an edge or a surface, not a finger)",
               "not an end (the side of a strip)", "at the image border",
-              "occluded (something nearer beside it: an edge seen past the hand)")
+              "occluded (something nearer beside it: an edge seen past the hand)",
+              "cut by the depth crop (a surface running on past its limits)")
 
 
 @njit(cache=True, nogil=True)
@@ -92,9 +103,11 @@ def _grid(depth, unit, lo, hi, rx, ry, stride, gx, gy, gz):  # type: ignore[no-u
 
 
 @njit(cache=True, nogil=True)
-def _seed_scores(gx, gy, gz, stride, fx, fy, r_m, jump_m, min_frac, max_frac, border_m, out_cell, out_frac):  # type: ignore[no-untyped-def]
-    """Edge cells at least ``border_m`` (at their depth) inside the image whose ball of radius ``r_m`` holds between ``min_frac``
-    and ``max_frac`` of a camera-facing disc's cells; writes their flat cell index and fraction, returns how many."""
+def _seed_scores(gx, gy, gz, stride, fx, fy, r_m, jump_m, min_frac, max_frac,  # type: ignore[no-untyped-def]
+                 border_m, out_cell, out_frac):
+    """Edge cells at least ``border_m`` (at their depth) inside the image whose ball of radius ``r_m`` holds between
+    ``min_frac`` and ``max_frac`` of a camera-facing disc's cells; writes their flat cell index and fraction, returns
+    how many."""
     gh, gw = gz.shape
     n = 0
     r2 = r_m * r_m
@@ -122,6 +135,7 @@ def _seed_scores(gx, gy, gz, stride, fx, fy, r_m, jump_m, min_frac, max_frac, bo
             x = gx[i, j]
             y = gy[i, j]
             cnt = 0
+            close = 0
             for ii in range(max(i - k, 0), min(i + k + 1, gh)):
                 for jj in range(max(j - k, 0), min(j + k + 1, gw)):
                     zz = gz[ii, jj]
@@ -130,8 +144,12 @@ def _seed_scores(gx, gy, gz, stride, fx, fy, r_m, jump_m, min_frac, max_frac, bo
                         continue
                     dx = gx[ii, jj] - x
                     dy = gy[ii, jj] - y
-                    if dx * dx + dy * dy + dz * dz <= r2:
+                    d2 = dx * dx + dy * dy + dz * dz
+                    if d2 <= r2:
                         cnt += 1
+                        close += d2 <= SEED_CLOSE_M * SEED_CLOSE_M
+            if close < 3:  # itself and two more: a flying pixel or a lone speck is no seed
+                continue
             ideal = math.pi * r2 * fx * fy / (z * z * stride * stride)
             frac = (cnt - 1) / ideal
             if frac >= min_frac and frac <= max_frac and n < len(out_frac):
@@ -205,8 +223,8 @@ def _runs(occupied):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
-def _tip_shape(depth, unit, lo, hi, rx, ry, v, u, fx, fy, r_core, r1, r2, r3, width_m,  # type: ignore[no-untyped-def]
-               min_core_frac, occlude_m, sectors, sector_frac, min_gap, slice_m, out):
+def _tip_shape(depth, unit, lo, hi, vlo, vhi, rx, ry, v, u, fx, fy, r_core, r1, r2, r3,  # type: ignore[no-untyped-def]
+               width_m, min_core_frac, occlude_m, max_sectors, sector_frac, min_gap, slice_m, out):
     """The shape test around seed pixel (v, u) (see the module); ``r1 < r2 < r3`` bound the inner and outer shells
     (m). Writes ``out = (x, y, z, core_frac, inner_arc_m,
     outer_arc_m, gap_deg)`` and returns the rejection code (0: a fingertip)."""
@@ -232,6 +250,9 @@ def _tip_shape(depth, unit, lo, hi, rx, ry, v, u, fx, fy, r_core, r1, r2, r3, wi
     cy = np.empty(m_max)
     cz = np.empty(m_max)
     n_core = 0
+    area_px = fx * fy / (zc * zc * step * step)
+    # as many sectors as the inner shell's pixels allow (far away a sector would hold too few to be seen)
+    sectors = min(max_sectors, max(MIN_SECTORS, int(math.pi * (r22 - r12) * area_px / SECTOR_PIXELS)))
     inner = np.zeros(sectors, np.int64)
     outer = np.zeros(sectors, np.int64)
     sx = 0.0
@@ -239,10 +260,20 @@ def _tip_shape(depth, unit, lo, hi, rx, ry, v, u, fx, fy, r_core, r1, r2, r3, wi
     sz = 0.0
     n_inner = 0
     n_near = 0
+    n_cut = 0
     for vv in range(v - hv, v + hv + 1, step):
         for uu in range(u - hu, u + hu + 1, step):
             zz = _zc(depth, vv, uu, unit, lo, hi)
             if zz <= 0.0:
+                d = depth[vv, uu]
+                if (d >= vlo) & (d <= vhi):
+                    # a valid pixel outside the crop: does the surface run on past the crop's limits?
+                    zo = np.float32(d) * unit
+                    dx = rx[uu] * zo - xc
+                    dy = ry[vv] * zo - yc
+                    dz = zo - zc
+                    if dx * dx + dy * dy + dz * dz <= r3 * r3:
+                        n_cut += 1
                 continue
             dz = zz - zc
             if dz < -occlude_m:
@@ -272,7 +303,6 @@ def _tip_shape(depth, unit, lo, hi, rx, ry, v, u, fx, fy, r_core, r1, r2, r3, wi
                     n_inner += 1
                 else:
                     outer[b] += 1
-    area_px = fx * fy / (zc * zc * step * step)
     core_frac = n_core / (math.pi * rc2 * area_px)
     out[3] = core_frac
     if core_frac < min_core_frac:
@@ -303,6 +333,8 @@ def _tip_shape(depth, unit, lo, hi, rx, ry, v, u, fx, fy, r_core, r1, r2, r3, wi
         return 3
     if n_near >= 3:
         return 5
+    if n_cut >= 3:
+        return 6
     # the finger's axis: from the inner shell's centroid through the seed (the viewing ray when nothing crosses it)
     if n_inner > 0:
         mx = sx / n_inner
@@ -347,6 +379,7 @@ class Fingertips:
     Attributes:
         points_m: ``(K, 3)`` tip points, camera optical frame (m).
         range_m: ``(K,)`` their Euclidean ranges (m), ascending.
+        core_fraction: ``(K,)`` the surface within ``CORE_RADIUS_M`` of each, as a fraction of a camera-facing disc.
         v, u: ``(K,)`` their seed pixels.
         rejected: ``{reason: count}`` of the seeds that failed the shape test (reasons from :data:`REJECTIONS`).
         seeds: how many seeds were tested.
@@ -354,6 +387,7 @@ class Fingertips:
 
     points_m: FloatArray
     range_m: FloatArray
+    core_fraction: FloatArray
     v: np.ndarray
     u: np.ndarray
     rejected: dict[str, int]
@@ -391,6 +425,7 @@ def find_fingertips(prep: Prepared, rays: Rays, *, finger_width_m: float, finger
     stride = stride_for(w)
     gh, gw = (h + stride - 1) // stride, (w + stride - 1) // stride
     lo, hi = raw_bounds(prep, True)
+    vlo, vhi = raw_bounds(prep, False)
     gx = np.empty((gh, gw), np.float32)
     gy = np.empty((gh, gw), np.float32)
     gz = np.empty((gh, gw), np.float32)
@@ -404,25 +439,32 @@ def find_fingertips(prep: Prepared, rays: Rays, *, finger_width_m: float, finger
     seeds = np.empty(max_seeds, np.int64)
     m = _pick_seeds(cells, fracs, n, gx, gy, gz, separation_m, max_seeds, seeds)
     out = np.empty(7, np.float64)
-    pts, vs, us = [], [], []
+    pts: list[FloatArray] = []
+    cores: list[float] = []
+    vs: list[int] = []
+    us: list[int] = []
     rejected: dict[str, int] = {}
     for c in seeds[:m]:
         v, u = int(c // gw) * stride, int(c % gw) * stride
-        code = _tip_shape(depth, prep.unit, lo, hi, rays.rx, rays.ry, v, u, rays.fx, rays.fy, CORE_RADIUS_M,
+        code = _tip_shape(depth, prep.unit, lo, hi, vlo, vhi, rays.rx, rays.ry, v, u, rays.fx, rays.fy, CORE_RADIUS_M,
                           SHELL_INNER * finger_length_m, finger_length_m, SHELL_OUTER * finger_length_m,
                           finger_width_m, min_tip_fraction, EDGE_JUMP_M, SECTORS, SECTOR_MIN_FRACTION,
                           MIN_END_GAP_RAD, TIP_SLICE_M, out)
         if code:
             rejected[REJECTIONS[code]] = rejected.get(REJECTIONS[code], 0) + 1
             continue
-        pts.append(out[:3].copy())
+        tip = out[:3].copy()
+        if any(float(np.linalg.norm(tip - q)) < separation_m for q in pts):
+            continue  # two seeds of one finger end at the same tip
+        pts.append(tip)
+        cores.append(float(out[3]))
         vs.append(v)
         us.append(u)
     points = np.array(pts, np.float64).reshape(-1, 3)
     rng = np.linalg.norm(points, axis=1)
     order = np.argsort(rng, kind="stable")[: max(1, max_candidates)]
-    return Fingertips(points[order], rng[order], np.array(vs, np.int64)[order], np.array(us, np.int64)[order],
-                      rejected, int(m))
+    return Fingertips(points[order], rng[order], np.array(cores, np.float64)[order], np.array(vs, np.int64)[order],
+                      np.array(us, np.int64)[order], rejected, int(m))
 
 
 def warm_up() -> None:

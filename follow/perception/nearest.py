@@ -39,8 +39,9 @@ def required_support(z_m: float, cfg: NearestConfig, density_per_m2: float) -> f
     return max(float(cfg.min_support), cfg.min_support_fraction * expected)
 
 
-def confidence_of(support: int, required: float) -> float:
-    """Confidence 0..1: 0.5 at exactly the required support, 1.0 at twice it or more."""
+def confidence_of(support: float, required: float) -> float:
+    """Confidence 0..1: 0.5 at exactly the required support, 1.0 at twice it or more (points, or a fraction of a
+    camera-facing disc's surface)."""
     if required <= 0:
         return 1.0
     return float(min(1.0, max(0.0, support / (2.0 * required))))

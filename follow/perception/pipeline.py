@@ -179,14 +179,14 @@ class Pipeline:
                                               min_tip_fraction=t.min_tip_fraction, separation_m=t.separation_m,
                                               max_candidates=t.max_candidates)
             keep = tips.range_m <= (tips.range_m[0] + t.window_m if len(tips.range_m) else 0.0)
-            pts, rng, conf = tips.points_m[keep], tips.range_m[keep], np.ones(int(np.count_nonzero(keep)))
+            pts, rng = tips.points_m[keep], tips.range_m[keep]
+            support, required = tips.core_fraction[keep], np.full(len(rng), t.min_tip_fraction)
             why_none = "no valid points" if prep.n_crop == 0 else tips.why_none()
         else:
             cands = organized.candidates(prep, self._rays, n.support_radius_m, n.min_support, n.min_support_fraction,
                                          n.border_margin_px, t.window_m, t.separation_m, t.max_candidates)
             pts, rng, seeds = cands.points_m, cands.range_m, (cands.v, cands.u)
-            conf = np.array([confidence_of(int(s), float(r)) for s, r in zip(cands.support, cands.required,
-                                                                               strict=True)])
+            support, required = cands.support, cands.required
             if not len(rng):
                 why_none = "no valid points" if prep.n_crop == 0 else "no point has enough support"
         points["candidates"] = len(rng)
@@ -200,10 +200,11 @@ class Pipeline:
                                                  n.refine_radius_m)
         else:
             point = pts[i].copy()
+        conf = confidence_of(float(support[i]), float(required[i]))
         clock.lap("nearest")
-        if conf[i] < n.min_confidence:
+        if conf < n.min_confidence:
             return Detection(None, 0.0, raw, points, ms, "confidence below min_confidence", None, pts, decision)
-        return Detection(point, float(conf[i]), raw, points, ms, "", None, pts, decision)
+        return Detection(point, conf, raw, points, ms, "", None, pts, decision)
 
     def _process_cloud(self, frame: DepthFrame) -> Detection:
         c = self.config

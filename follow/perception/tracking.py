@@ -24,7 +24,7 @@ Pure: no clocks, files or threads; time comes with each frame (its stamp, s).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -87,10 +87,9 @@ class TipTracker:
         """Forget the followed tip (the next frame starts a new acquisition)."""
         self.followed_m = None
         self._velocity = np.zeros(3)
-        self._t_last: float | None = None
-        self._t_first: float = 0.0
+        self._t_last = 0.0  # when the tip was last matched (s)
+        self._t_first = 0.0  # when it was first taken (s)
         self._confirmed = False
-        self._t_matched: float = 0.0
         self._challenger_m: FloatArray | None = None
         self._count = 0
 
@@ -108,10 +107,8 @@ class TipTracker:
         rng = np.asarray(range_m, dtype=np.float64).reshape(-1)
         k = len(pts)
         if self.followed_m is None:
-            if k == 0:
-                return TrackDecision(-1, "none", 0, reason=why_none or "no fingertip")
-            return self._start(pts, 0, t_s, k)
-        dt = t_s - self._t_last if self._t_last is not None else 0.0
+            return self._begin(pts, t_s, why_none)
+        dt = t_s - self._t_last
         if not 0.0 < dt <= MAX_PREDICT_GAP_S:
             self._velocity[:] = 0.0
             dt = max(dt, 0.0)
@@ -123,9 +120,9 @@ class TipTracker:
         else:
             j, match = -1, float("inf")
         if match > cfg.gate_radius_m:
-            return self._unmatched(pts, rng, t_s, k, why_none)
+            return self._unmatched(pts, t_s, why_none)
         if not self._confirmed:
-            return self._tentative(pts, j, t_s, k, match)
+            return self._tentative(pts, j, t_s, dt, match)
         self._follow(pts[j], t_s, dt)
         held = t_s - self._t_first
         if j == 0:
@@ -149,6 +146,12 @@ class TipTracker:
                              f"of {cfg.switch_frames} frames)")
 
     # ------------------------------------------------------------------ steps
+    def _begin(self, pts: FloatArray, t_s: float, why_none: str) -> TrackDecision:
+        """Nothing followed: the nearest candidate becomes the new tip (``none`` without candidates)."""
+        if not len(pts):
+            return TrackDecision(-1, "none", 0, reason=why_none or "no fingertip")
+        return self._start(pts, 0, t_s, len(pts))
+
     def _start(self, pts: FloatArray, i: int, t_s: float, k: int) -> TrackDecision:
         """A new tip: followed at once when ``acquire_s`` is 0, tentative otherwise."""
         confirmed = self.config.acquire_s <= 0.0
@@ -158,8 +161,9 @@ class TipTracker:
         return TrackDecision(-1, "acquiring", k, held_s=0.0,
                              reason=f"a new fingertip, seen 0 of {self.config.acquire_s:g} s")
 
-    def _tentative(self, pts: FloatArray, j: int, t_s: float, k: int, match: float) -> TrackDecision:
-        dt = t_s - self._t_last if self._t_last is not None else 0.0
+    def _tentative(self, pts: FloatArray, j: int, t_s: float, dt: float, match: float) -> TrackDecision:
+        """The tentative tip was matched again: followed once it has been for ``acquire_s``."""
+        k = len(pts)
         self._follow(pts[j], t_s, dt)
         held = t_s - self._t_first
         if held >= self.config.acquire_s - 1e-9:
@@ -169,26 +173,26 @@ class TipTracker:
         return TrackDecision(-1, "acquiring", k, match_m=match, held_s=held,
                              reason=f"a new fingertip, seen {held:.2f} of {self.config.acquire_s:g} s")
 
-    def _unmatched(self, pts: FloatArray, rng: FloatArray, t_s: float, k: int, why_none: str) -> TrackDecision:
+    def _unmatched(self, pts: FloatArray, t_s: float, why_none: str) -> TrackDecision:
         """No candidate within the gate of the followed (or tentative) tip."""
+        k = len(pts)
         if not self._confirmed:
             # a tentative tip that breaks off is forgotten; the nearest candidate starts again
             self.reset()
-            if k == 0:
-                return TrackDecision(-1, "none", 0, reason=why_none or "no fingertip")
-            return self._start(pts, 0, t_s, k)
-        missing = t_s - self._t_matched
+            return self._begin(pts, t_s, why_none)
+        missing = t_s - self._t_last
         if missing < self.config.lost_s - 1e-9:
             return TrackDecision(-1, "coast", k, held_s=t_s - self._t_first,
                                  reason=f"the followed fingertip is not seen ({missing:.2f} of "
                                         f"{self.config.lost_s:g} s)")
         self.reset()
         lost = f"the followed fingertip was not seen for {missing:.2f} s: dropped"
-        if k and self.config.acquire_s <= 0.0:
-            # nothing to wait for: the nearest candidate is followed from this frame
-            self._take(pts[0], t_s, confirmed=True)
-            return TrackDecision(0, "acquire", k, reason=f"{lost}; the nearest fingertip instead")
-        return TrackDecision(-1, "lost", k, reason=lost)
+        if not k:
+            return TrackDecision(-1, "lost", 0, reason=lost)
+        # the nearest candidate starts at once: followed from this frame when acquire_s is 0, tentative otherwise
+        started = self._start(pts, 0, t_s, k)
+        return replace(started, action=started.action if started.has_target else "lost",
+                       reason=f"{lost}; {started.reason}")
 
     def _follow(self, p: FloatArray, t_s: float, dt: float) -> None:
         """The followed tip was matched at ``p`` (m) at ``t_s``: update its position and velocity."""
@@ -198,13 +202,11 @@ class TipTracker:
             self._velocity += VELOCITY_GAIN * (step - self._velocity)
         self.followed_m = p.copy()
         self._t_last = t_s
-        self._t_matched = t_s
 
     def _take(self, p: FloatArray, t_s: float, confirmed: bool) -> None:
         self.followed_m = p.copy()
         self._velocity = np.zeros(3)
         self._t_last = t_s
         self._t_first = t_s
-        self._t_matched = t_s
         self._confirmed = confirmed
         self._challenger_m, self._count = None, 0

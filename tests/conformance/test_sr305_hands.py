@@ -1,4 +1,4 @@
-"""The robust profile on real RealSense SR305 frames (../shared/data/sr305_hands): the target lies on the person.
+"""The robust profile on real RealSense SR305 frames (tests/data/sr305_hands): the target lies on the person.
 
 "On the person", checked independently of the code under test, per frame:
 - real support: at least MIN_SUPPORT valid points within 15 mm (3-D, brute force over every pixel);
@@ -25,9 +25,9 @@ from follow.perception import Pipeline, make_pipeline
 from follow.perception.voxel import voxel_grid
 from follow.profile import load_profile
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "sr305_hands"
+DATA = Path(__file__).resolve().parents[1] / "data" / "sr305_hands"
 FRAMES = sorted(DATA.glob("*/*.png")) if DATA.is_dir() else []
-needs_data = pytest.mark.skipif(not FRAMES, reason=f"SR305 frames not found at {DATA} (../shared/data)")
+needs_data = pytest.mark.skipif(not FRAMES, reason=f"SR305 frames not found at {DATA}")
 
 SR305 = CameraInfo(640, 480, 476.007, 476.007, 313.683, 242.755, frame_id="sr305_depth_optical")
 UNIT_M = 0.000125
@@ -159,3 +159,19 @@ def test_tracked_targets_lie_on_the_person(name: str) -> None:
         # the chosen candidate's own pixel (the refinement after it is the robust path's, tracking or not)
         seed = det.candidates_m[det.tracking.chosen]
         assert check.problems(seed) == [], f"{name} replay {k} ({det.tracking.action})"
+
+
+@needs_data
+def test_hands_profile_takes_a_fingertip_on_the_person_in_real_frames() -> None:
+    """Fingertips by shape (the ``hands`` profile) on the real frames: the followed tip of a first frame passes the
+    same checker as the robust target, in all but the frames where no fingertip shows."""
+    pipe = make_pipeline(load_profile("hands", [*CROP, "perception.tracking.acquire_s=0"]).perception, SR305)
+    on, problems = 0, {}
+    for path in FRAMES:
+        pipe.reset()
+        frame = load(path)
+        det = pipe.process(frame)
+        found = OnPerson(frame).problems(det.point_m)
+        on += not found
+        problems[f"{path.parent.name}/{path.name}"] = found
+    assert on >= 17, problems

@@ -9,7 +9,7 @@ import pytest
 from follow.errors import ConfigError
 from follow.profile import list_profiles, load_profile, profile_from_dict
 
-SHIPPED = ("raw", "vg", "vg_sor", "vg_ror_sor", "robust")
+SHIPPED = ("raw", "vg", "vg_sor", "vg_ror_sor", "robust", "hands")
 
 
 @pytest.mark.parametrize("name", SHIPPED)

@@ -30,8 +30,8 @@ from follow.cameras.scene import (
     FINGER_LENGTH_M,
     FINGER_RADIUS_M,
     Capsule,
-    _composite,
     _frame,
+    composite_min_m,
     moving_primitives,
     rays,
     static_depth_m,
@@ -296,7 +296,7 @@ def open_hand_depth_m(tip_m: FloatArray, info: CameraInfo) -> np.ndarray:
         knuckle = end - FINGER_LENGTH_M * fwd
         prims.append(Capsule(tuple(knuckle), tuple(end), FINGER_RADIUS_M))
     depth = static_depth_m(info).copy()
-    _composite(depth, prims, info, True)
+    composite_min_m(depth, prims, info, True)
     return depth
 
 

@@ -175,6 +175,10 @@ def mape_pct(reference: FloatArray, robot: FloatArray) -> float:
 
 def overlap(reference: Trajectory, robot: Trajectory) -> tuple[float, float]:
     """The time interval both trajectories cover (s); raises RecordingError when they do not overlap."""
+    if reference.t_s.size < 2 and reference.no_hand_t_s.size:
+        raise RecordingError(f"the reference has {reference.t_s.size} frame(s) with a hand in view and "
+                             f"{reference.no_hand_t_s.size} without: nothing to score the arm against",
+                             "record a session in which the hand is in view (its no-hand frames are the rows of nan)")
     if reference.t_s.size < 2 or robot.t_s.size < 2:
         raise RecordingError(f"too few samples to evaluate (reference {reference.t_s.size}, robot {robot.t_s.size})",
                              "check that the run recorded /follow/tcp_pose and the reference has at least 2 rows")

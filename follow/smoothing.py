@@ -34,6 +34,13 @@ def _vec(p_m: FloatArray) -> FloatArray:
     return np.asarray(p_m, dtype=np.float64).reshape(3)
 
 
+def low_pass_gain(cutoff_hz: FloatArray | float, dt_s: float) -> FloatArray:
+    """The gain ``α = 1 / (1 + τ / Δt)``, ``τ = 1 / (2π f_c)``, of a first-order low-pass with cutoff ``cutoff_hz``
+    (Hz, scalar or per axis) at frame interval ``dt_s`` (s): each output moves ``α`` of the way to its input."""
+    tau = 1.0 / (2.0 * math.pi * np.asarray(cutoff_hz, dtype=np.float64))
+    return 1.0 / (1.0 + tau / dt_s)  # type: ignore[no-any-return]
+
+
 class Passthrough:
     """No smoothing: returns its input (the last finite one for a non-finite input)."""
 
@@ -93,11 +100,6 @@ class OneEuro:
         self._x = None
         self._dx = np.zeros(3)
 
-    @staticmethod
-    def _alpha(cutoff_hz: FloatArray | float, dt_s: float) -> FloatArray:
-        tau = 1.0 / (2.0 * math.pi * np.asarray(cutoff_hz, dtype=np.float64))
-        return 1.0 / (1.0 + tau / dt_s)  # type: ignore[no-any-return]
-
     def update(self, p_m: FloatArray, t_s: float) -> FloatArray:
         """The filtered position, m."""
         p = _vec(p_m)
@@ -110,9 +112,9 @@ class OneEuro:
         if not dt > 0.0:
             return self._x.copy()
         dx = (p - self._x) / dt
-        a_d = self._alpha(self.d_cutoff_hz, dt)
+        a_d = low_pass_gain(self.d_cutoff_hz, dt)
         self._dx = self._dx + a_d * (dx - self._dx)
-        a = self._alpha(self.min_cutoff_hz + self.beta * np.abs(self._dx), dt)
+        a = low_pass_gain(self.min_cutoff_hz + self.beta * np.abs(self._dx), dt)
         self._x = self._x + a * (p - self._x)
         self._t_s = t_s
         return self._x.copy()
@@ -219,10 +221,6 @@ class AdaptivePredictor:
         """The estimated target velocity (3,), m/s."""
         return self._v.copy()
 
-    @staticmethod
-    def _alpha(cutoff_hz: float, dt_s: float) -> float:
-        return 1.0 / (1.0 + 1.0 / (2.0 * math.pi * cutoff_hz * dt_s))
-
     def prediction_gain(self, speed_m_s: float) -> float:
         """The prediction's gain ``g`` (0..1) at ``speed_m_s``."""
         span = self.predict_full_speed_m_s - self.predict_min_speed_m_s
@@ -242,11 +240,11 @@ class AdaptivePredictor:
         if not dt > 0.0:
             return self._out.copy()
         speed = float(np.linalg.norm(self._v))
-        a_v = self._alpha(self.d_cutoff_hz + self.d_beta * speed, dt)
+        a_v = float(low_pass_gain(self.d_cutoff_hz + self.d_beta * speed, dt))
         self._v = self._v + a_v * ((p - self._last) / dt - self._v)
         speed = float(np.linalg.norm(self._v))
         cutoff_hz = self.min_cutoff_hz + self.beta * speed
-        self._x = self._x + self._alpha(cutoff_hz, dt) * (p - self._x)
+        self._x = self._x + float(low_pass_gain(cutoff_hz, dt)) * (p - self._x)
         lead_s = 1.0 / (2.0 * math.pi * cutoff_hz) + self.horizon_s
         self._out = self._x + self.prediction_gain(speed) * lead_s * self._v
         self._last, self._t_s = p.copy(), t_s

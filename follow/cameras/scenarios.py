@@ -382,10 +382,6 @@ def _nobody(t_s: FloatArray) -> PersonTrack:
     return PersonTrack("open", nan[:, :2].copy(), nan, np.broadcast_to(np.eye(3), (t_s.size, 3, 3)).copy())
 
 
-def _unused_offset(t_s: FloatArray) -> FloatArray:
-    return np.zeros((t_s.shape[0], 3))
-
-
 @dataclass(frozen=True)
 class Scenario:
     """A scripted fingertip motion.
@@ -394,6 +390,8 @@ class Scenario:
         name: the profile's ``camera.scenario`` value.
         default_duration_s: stream length when ``camera.duration_s`` is null (s).
         description: one line for humans.
+        offset: for the single-finger scenarios, the fingertip's offset from :data:`TIP_HOME_M` over time (N,) s →
+            (N, 3) m; None for the five-finger ones.
         person: for the five-finger scenarios (:data:`HAND_SCENARIOS`), the scripted person (body and hand poses
             over time); None for the single-finger ones, rendered by :mod:`follow.cameras.scene`.
     """
@@ -401,8 +399,12 @@ class Scenario:
     name: str
     default_duration_s: float
     description: str
-    _offset: Callable[[FloatArray], FloatArray]
+    offset: Callable[[FloatArray], FloatArray] | None = None
     person: Callable[[FloatArray], PersonTrack] | None = None
+
+    def __post_init__(self) -> None:
+        if (self.offset is None) == (self.person is None):
+            raise ValueError(f"scenario {self.name!r}: give either a fingertip offset or a person, not both or neither")
 
     def _times(self, t_s: ArrayLike) -> FloatArray:
         return np.atleast_1d(np.asarray(t_s, dtype=np.float64)).reshape(-1)
@@ -413,8 +415,9 @@ class Scenario:
         Rows are NaN where no hand is in view (:meth:`hand_visible` False): there is no tip to follow.
         """
         t = self._times(t_s)
-        if self.person is None:
-            return np.asarray(TIP_HOME_M, dtype=np.float64) + self._offset(t)
+        if self.offset is not None:
+            return np.asarray(TIP_HOME_M, dtype=np.float64) + self.offset(t)
+        assert self.person is not None
         track = self.person(t)
         out: FloatArray = track.fingertips_m()[:, FOLLOWED[track.shape], :]
         out[~track.visible()] = np.nan
@@ -461,15 +464,14 @@ SCENARIOS: dict[str, Scenario] = {
 HAND_SCENARIOS: dict[str, Scenario] = {
     "open-hand-wave": Scenario("open-hand-wave", 12.0, "open hand, palm to the camera: still, two fast waves "
                                "(2-3 m/s), then the person walks out, leaving a chair in the crop",
-                               _unused_offset, _open_hand_wave),
+                               person=_open_hand_wave),
     "point-rotate": Scenario("point-rotate", 10.0, "pointing hand rolling about the finger and tilting +-20 deg while "
-                             "it moves slowly, with still windows", _unused_offset, _point_rotate),
+                             "it moves slowly, with still windows", person=_point_rotate),
     "enter-leave": Scenario("enter-leave", 10.0, "empty room, a person enters, raises a pointing hand, moves it, "
-                            "lowers it and leaves", _unused_offset, _enter_leave),
-    "furniture": Scenario("furniture", 5.0, "empty room with a chair in the crop, never a hand", _unused_offset,
-                          _nobody),
+                            "lowers it and leaves", person=_enter_leave),
+    "furniture": Scenario("furniture", 5.0, "empty room with a chair in the crop, never a hand", person=_nobody),
     "point-still": Scenario("point-still", 10.0, "motionless five-finger pointing hand (sensor noise only)",
-                            _unused_offset, _point_still),
+                            person=_point_still),
 }
 #: Every scenario by name: :data:`SCENARIOS` and :data:`HAND_SCENARIOS`.
 ALL_SCENARIOS: dict[str, Scenario] = {**SCENARIOS, **HAND_SCENARIOS}

@@ -319,9 +319,6 @@ def composite_min_m(depth: Float32Array, prims: Sequence[Primitive], info: Camer
         np.minimum(view, prim.hit_z(sx[v0:v1, u0:u1], sy[v0:v1, u0:u1]), out=view)
 
 
-_composite = composite_min_m  # the name the bench and older tests use
-
-
 @functools.lru_cache(maxsize=8)
 def static_depth_m(info: CameraInfo) -> Float32Array:
     """Cached clean depth (m, +inf where nothing) of the static scene (read-only (H, W) float32)."""

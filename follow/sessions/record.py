@@ -223,34 +223,13 @@ def record(profile: Profile, output: str | Path, *, force: bool = False, progres
         log.warning("%s: %d camera frames were dropped (recorded %d)", out, summary.dropped_frames, summary.frames)
     if summary.frames == 0:
         raise FollowError(f"the {cam.type} camera produced no frames", "check the camera (or the scenario duration)")
-    seen = np.all(np.isfinite(np.array(tips)), axis=1) if tips else np.zeros(0, dtype=bool)
-    if tips and seen.all():
+    if tips:
+        # frames without a tip (no hand in view) are "nan" rows; a relative mapping starts from the first tip in view
+        tip_m, stamp_s = np.array(tips), np.array(stamps)
+        seen = np.all(np.isfinite(tip_m), axis=1)
         model = model_by_name(profile.robot.model)
         tcp0 = model.fk(np.deg2rad(np.asarray(profile.robot.q_start_deg)))[:3, 3]
-        ref = reference_positions(np.array(tips), profile.mapping, tcp0)
-        write_csv(ref_path, Trajectory(np.array(stamps), ref))
-        summary.reference = ref_path
-    elif tips:
-        model = model_by_name(profile.robot.model)
-        tcp0 = model.fk(np.deg2rad(np.asarray(profile.robot.q_start_deg)))[:3, 3]
-        ref = np.full((len(tips), 3), np.nan)
-        if seen.any():
-            # Relative mappings start from the first tip in view.
-            ref[seen] = reference_positions(np.array(tips)[seen], profile.mapping, tcp0)
-        write_reference_csv(ref_path, np.array(stamps), ref)
+        ref = reference_positions(tip_m[seen], profile.mapping, tcp0) if seen.any() else np.zeros((0, 3))
+        write_csv(ref_path, Trajectory(stamp_s[seen], ref, no_hand_t_s=stamp_s[~seen]))
         summary.reference = ref_path
     return summary
-
-
-def write_reference_csv(path: str | Path, t_s: np.ndarray, p_m: np.ndarray) -> None:
-    """Write the reference ``t,x,y,z`` (s, m) like :func:`write_csv`, keeping the rows whose position is NaN (no
-    hand in view: ``nan`` in x, y and z), which a :class:`Trajectory` would drop."""
-    import csv
-
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["t", "x", "y", "z"])
-        for t, (x, y, z) in zip(t_s, p_m, strict=True):
-            w.writerow([f"{t:.6f}", f"{x:.6f}", f"{y:.6f}", f"{z:.6f}"])

@@ -170,3 +170,17 @@ def test_nearest_association_drops_poses_beside_a_no_hand_frame(tmp_path: Path) 
     assert ev.rmse_3d_mm == pytest.approx(0.0, abs=1e-9)
     assert between_hand_frames(ref, np.array([t[29], t[29] + 0.01, t[28] + 0.01, t[61] - 0.01, t[62]])).tolist() == [
         True, False, True, False, True]
+
+
+def test_a_reference_without_a_hand_says_so(tmp_path: Path) -> None:
+    """An empty-room session (every reference row nan) cannot be scored, and the error says why, not 'too few
+    rows'."""
+    from follow.errors import RecordingError
+
+    path = tmp_path / "empty.ref.csv"
+    write_csv(path, Trajectory(np.zeros(0), np.zeros((0, 3)), no_hand_t_s=np.arange(15) * FRAME_S))
+    ref = load_trajectory(path)
+    assert ref.t_s.size == 0 and ref.no_hand_t_s.size == 15
+    robot = Trajectory(np.arange(100) * 0.002, np.tile(TCP0, (100, 1)))
+    with pytest.raises(RecordingError, match=r"0 frame\(s\) with a hand in view and 15 without"):
+        evaluate(ref, robot)

@@ -208,11 +208,11 @@ def test_a_genuine_switch_takes_switch_frames() -> None:
     assert followed is not None and np.linalg.norm(followed - tip) < 0.08  # one of the hand's fingertips
     ahead = open_hand_depth_m(tip, info)
     # a capsule finger pointing at the camera, its tip 4 cm nearer than the followed tip, 8 cm above it
-    from follow.cameras.scene import Capsule, _composite
+    from follow.cameras.scene import Capsule, composite_min_m
 
     tip2 = followed + np.array([0.0, -0.08, -0.04])
     finger = Capsule(tuple(tip2 + np.array([0, 0, 0.0805])), tuple(tip2 + np.array([0, 0, 0.0085])), 0.0085)
-    _composite(ahead, [finger], info, True)
+    composite_min_m(ahead, [finger], info, True)
     frame = DepthFrame(0.0, np.rint(ahead * 1000).astype(np.uint16), 0.001, info)
     chosen = [pipe.process(frame) for _ in range(4)]
     assert [d.tracking.action for d in chosen if d.tracking] == ["hold", "hold", "switch", "keep"]

@@ -6,7 +6,7 @@ import importlib
 import sys
 
 MODULES = ("synthetic", "perception", "planning", "engine", "thesis", "recording", "control_loop", "soak", "live", "sweep",
-           "smoothing")
+           "smoothing", "hands")
 
 
 def main(argv: list[str]) -> int:

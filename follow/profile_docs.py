@@ -42,7 +42,10 @@ The shipped profiles are in `profiles/` (`follow profiles list` lists those foun
 - Constraints between keys: `perception.crop.min_depth_m` < `perception.crop.max_depth_m`;
   `safety.singularity_slow_from` < `safety.singularity_halt_at`; `safety.workspace_min_m` < `safety.workspace_max_m`
   on every axis; with `robot.sim_plant: servoj`, `robot.sim_latency_s` ≥ `robot.servoj_lookahead_s`; with
-  `perception.tracking.enabled`, `perception.tracking.window_m` > `perception.tracking.switch_margin_m`.
+  `perception.tracking.enabled`, `perception.tracking.window_m` > `perception.tracking.switch_margin_m`,
+  `perception.tracking.gate_radius_m` ≥ `perception.tracking.separation_m`, and `perception.tracking.acquire_s`
+  and `lost_s` either 0 or at least one frame (1 / `camera.fps_hz`);
+  `mapping.smoothing.predict_full_speed_m_s` ≥ `mapping.smoothing.predict_min_speed_m_s`.
 
 How to read the tables: *range* `[a, b]` includes both ends, `(a, b]` excludes `a`, `∞` means no bound; a list
 of choices is the complete set of allowed values; `—` means no unit (a ratio or a multiplier, a choice, text) or

@@ -82,7 +82,8 @@ def test_follow_sim_synthetic_follows_the_fingertip_in_real_time(tmp_path: Path)
     t = np.arange(0.0, tcp.t_s[-1], 1 / 30)
     ref = reference_positions(get_scenario("lissajous").tip_m(t), load_profile("robust").mapping, tcp.p_m[0])
     ev = evaluate(Trajectory(t, ref), tcp)
-    assert np.linalg.norm(np.ptp(tcp.p_m, axis=0)) > 0.025  # it moved: a 2.5+ cm box
+    # it moved with the fingertip: the lissajous fades in from 1 s, so by 2 s the reference spans a ≈ 2.4 cm box
+    assert np.linalg.norm(np.ptp(tcp.p_m, axis=0)) > 0.8 * np.linalg.norm(np.ptp(ref, axis=0)) > 0.02
     assert ev.rmse_3d_mm < 8.0, ev.to_dict()
 
 
@@ -231,9 +232,9 @@ def test_replay_on_a_robot_over_rtde(tmp_path: Path) -> None:
     assert tcp.t_s[0] == pytest.approx(1 / 30, abs=0.02) and tcp.t_s[-1] > 0.9  # the recording's clock
     ev = evaluate(load_trajectory(rec.with_name("short.ref.csv")), tcp)  # the arm followed the lissajous
     # the fake answers like servoJ (≈ 40 ms behind over loopback) and one second is too short to identify that
-    # delay, so the nominal 35 ms is predicted over: 2–3.5 mm here (the replay of the whole lissajous on the 35 ms
-    # simulated arm: 3.2 mm); an arm that did not follow would be off by the lissajous' centimetres
-    assert np.linalg.norm(np.ptp(tcp.p_m, axis=0)) > 0.002 and ev.rmse_3d_mm < 5.0, ev.to_dict()
+    # delay, so the nominal 35 ms is predicted over; the lissajous' first second is still (it fades in from 1 s),
+    # so following it is holding still: within a few mm of its start, no drift, no noise amplified into motion
+    assert np.linalg.norm(np.ptp(tcp.p_m, axis=0)) < 0.005 and ev.rmse_3d_mm < 5.0, ev.to_dict()
     # the lagging controller's arm stayed under the TCP speed cap (its own joint speeds, in the controller's clock)
     peak = arm_peak_tcp_speed_m_s(run)
     assert peak is not None and 0.0 < peak <= 1.02 * 0.25, peak

@@ -280,7 +280,8 @@ def test_damaged_files_are_a_config_error_or_valid(name: str, cut: float, flips:
 NUMERIC = [k for k in KEYS if _base(k.tp) in (int, float)]
 CROSS_CHECKED = {"robot.sim_latency_s", "robot.servoj_lookahead_s",
                  "perception.crop.min_depth_m", "perception.crop.max_depth_m", "safety.singularity_slow_from",
-                 "safety.singularity_halt_at"}
+                 "safety.singularity_halt_at", "mapping.smoothing.predict_min_speed_m_s",
+                 "mapping.smoothing.predict_full_speed_m_s"}
 
 
 def _inside(key: Key, value: float) -> bool:

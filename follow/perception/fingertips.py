@@ -409,7 +409,8 @@ def stride_for(width_px: int) -> int:
 
 
 def find_fingertips(prep: Prepared, rays: Rays, *, finger_width_m: float, finger_length_m: float,
-                    min_tip_fraction: float, separation_m: float, max_candidates: int) -> Fingertips:
+                    min_tip_fraction: float, separation_m: float, max_candidates: int,
+                    nearest_px: tuple[np.ndarray, np.ndarray] | None = None) -> Fingertips:
     """The fingertips of a prepared frame (see the module), at most ``max_candidates``, nearest first.
 
     Args:
@@ -419,6 +420,9 @@ def find_fingertips(prep: Prepared, rays: Rays, *, finger_width_m: float, finger
         min_tip_fraction: the least surface the core holds, as a fraction of a camera-facing disc.
         separation_m: seeds (and so tips) are at least this far apart (m, 3-D).
         max_candidates: at most this many fingertips.
+        nearest_px: more seeds, tested first: pixel rows and columns of the frame's local nearest supported points
+            (:func:`follow.perception.organized.candidates`). A finger pointing at the camera is one, and seen
+            end-on from a metre away it spans too few grid cells to be a seed of its own.
     """
     depth = prep.depth
     h, w = depth.shape
@@ -444,8 +448,8 @@ def find_fingertips(prep: Prepared, rays: Rays, *, finger_width_m: float, finger
     vs: list[int] = []
     us: list[int] = []
     rejected: dict[str, int] = {}
-    for c in seeds[:m]:
-        v, u = int(c // gw) * stride, int(c % gw) * stride
+    extra = list(zip(*(np.asarray(a, np.int64).tolist() for a in nearest_px), strict=True)) if nearest_px else []
+    for v, u in extra + [(int(c // gw) * stride, int(c % gw) * stride) for c in seeds[:m]]:
         code = _tip_shape(depth, prep.unit, lo, hi, vlo, vhi, rays.rx, rays.ry, v, u, rays.fx, rays.fy, CORE_RADIUS_M,
                           SHELL_INNER * finger_length_m, finger_length_m, SHELL_OUTER * finger_length_m,
                           finger_width_m, min_tip_fraction, EDGE_JUMP_M, SECTORS, SECTOR_MIN_FRACTION,
@@ -464,7 +468,7 @@ def find_fingertips(prep: Prepared, rays: Rays, *, finger_width_m: float, finger
     rng = np.linalg.norm(points, axis=1)
     order = np.argsort(rng, kind="stable")[: max(1, max_candidates)]
     return Fingertips(points[order], rng[order], np.array(cores, np.float64)[order], np.array(vs, np.int64)[order],
-                      np.array(us, np.int64)[order], rejected, int(m))
+                      np.array(us, np.int64)[order], rejected, int(m) + len(extra))
 
 
 def warm_up() -> None:

@@ -174,10 +174,13 @@ class Pipeline:
         why_none = ""
         seeds: tuple[np.ndarray, np.ndarray] | None = None
         if t.fingertips:
+            nearest = organized.candidates(prep, self._rays, n.support_radius_m, n.min_support,
+                                           n.min_support_fraction, n.border_margin_px, t.window_m, t.separation_m,
+                                           t.max_candidates)
             tips = fingertips.find_fingertips(prep, self._rays, finger_width_m=t.finger_width_m,
                                               finger_length_m=t.finger_length_m,
                                               min_tip_fraction=t.min_tip_fraction, separation_m=t.separation_m,
-                                              max_candidates=t.max_candidates)
+                                              max_candidates=t.max_candidates, nearest_px=(nearest.v, nearest.u))
             keep = tips.range_m <= (tips.range_m[0] + t.window_m if len(tips.range_m) else 0.0)
             pts, rng = tips.points_m[keep], tips.range_m[keep]
             support, required = tips.core_fraction[keep], np.full(len(rng), t.min_tip_fraction)

@@ -174,6 +174,11 @@ class RtdeRobot(PacedCycles):
         try:
             ok = self._ctrl.servoJ(q.tolist(), 0.0, 0.0, self._period_s, self._lookahead_s, self._gain)
         except RuntimeError as exc:
+            # the link can drop between the check above and servoJ: ur_rtde then fails inside its own reconnect
+            # (e.g. "PolyScopeVersion::parse failed"), which is the lost link, not a fault of the command
+            if not (self._ctrl.isConnected() and self._recv.isConnected()):
+                self._link_lost = True
+                raise _link_lost_error(self.host) from exc
             raise _map_error(self.host, exc, "sending servoJ") from exc
         if not ok:
             self._diagnose()

@@ -83,7 +83,8 @@ def test_follow_sim_synthetic_follows_the_fingertip_in_real_time(tmp_path: Path)
     ref = reference_positions(get_scenario("lissajous").tip_m(t), load_profile("robust").mapping, tcp.p_m[0])
     ev = evaluate(Trajectory(t, ref), tcp)
     # it moved with the fingertip: the lissajous fades in from 1 s, so by 2 s the reference spans a ≈ 2.4 cm box
-    assert np.linalg.norm(np.ptp(tcp.p_m, axis=0)) > 0.8 * np.linalg.norm(np.ptp(ref, axis=0)) > 0.02
+    ref_box_m = float(np.linalg.norm(np.ptp(ref, axis=0)))
+    assert ref_box_m > 0.02 and np.linalg.norm(np.ptp(tcp.p_m, axis=0)) > 0.8 * ref_box_m
     assert ev.rmse_3d_mm < 8.0, ev.to_dict()
 
 
